@@ -1,0 +1,3 @@
+//! `agents`: the `Agent` trait and one file per algorithm of the paper: BCQ,
+//! DDPG, discretised DQN, BC, VAE-BC, uncertainty ensembles, and the tabular
+//! BCQL, batch Q-learning and KBRL. (Issue 4 fills it in.)

@@ -1,0 +1,86 @@
+//! Task names and their constructors.
+
+use crate::env::Env;
+use crate::model::ModelError;
+use crate::mujoco_env::MujocoEnv;
+use crate::pendulum::Pendulum;
+use crate::tasks::{HalfCheetah, Hopper, InvertedPendulum, Reacher, Walker2d};
+
+/// Every task the registry knows, in the paper's order.
+pub const TASK_NAMES: &[&str] = &[
+    "Hopper-v1",
+    "Walker2d-v1",
+    "HalfCheetah-v1",
+    "Reacher-v1",
+    "InvertedPendulum-v1",
+    "Pendulum-v0",
+];
+
+/// Errors of creating or restoring an env.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// No task has this name.
+    #[error("unknown env '{name}' (known: {})", TASK_NAMES.join(", "))]
+    Unknown {
+        /// The name asked for.
+        name: String,
+    },
+    /// The task's model could not be loaded.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// A state to restore has the wrong length.
+    #[error("{env}: a state of {got} values cannot be restored (expected {expected})")]
+    StateSize {
+        /// The task.
+        env: &'static str,
+        /// Values the task's state has.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// A state to restore holds a NaN or an infinity.
+    #[error("{env}: refusing to restore a state with a non-finite value")]
+    NonFiniteState {
+        /// The task.
+        env: &'static str,
+    },
+    /// MuJoCo refused the state.
+    #[error("{env}: MuJoCo could not restore the state: {message}")]
+    Restore {
+        /// The task.
+        env: &'static str,
+        /// MuJoCo's message.
+        message: String,
+    },
+}
+
+/// Creates the task called `name` (one of [`TASK_NAMES`]).
+///
+/// # Errors
+/// [`EnvError::Unknown`] for an unknown name, [`EnvError::Model`] if its model fails to load.
+pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    let mut envs = make_many(name, 1)?;
+    Ok(envs.remove(0))
+}
+
+/// `n` instances of the task `name`; MuJoCo tasks share one compiled model.
+///
+/// # Errors
+/// As [`make`].
+pub fn make_many(name: &str, n: usize) -> Result<Vec<Box<dyn Env>>, EnvError> {
+    fn shared<T: crate::MujocoTask>(n: usize) -> Result<Vec<Box<dyn Env>>, EnvError> {
+        let model = T::model_file().load()?;
+        Ok((0..n)
+            .map(|_| Box::new(MujocoEnv::<T>::with_model(model.clone())) as Box<dyn Env>)
+            .collect())
+    }
+    match name {
+        "Hopper-v1" => shared::<Hopper>(n),
+        "Walker2d-v1" => shared::<Walker2d>(n),
+        "HalfCheetah-v1" => shared::<HalfCheetah>(n),
+        "Reacher-v1" => shared::<Reacher>(n),
+        "InvertedPendulum-v1" => shared::<InvertedPendulum>(n),
+        "Pendulum-v0" => Ok((0..n).map(|_| Box::new(Pendulum::new()) as Box<dyn Env>).collect()),
+        _ => Err(EnvError::Unknown { name: name.to_string() }),
+    }
+}

@@ -1,0 +1,103 @@
+//! Element-wise activations, applied in place and differentiated from their
+//! outputs.
+
+use crate::Float;
+
+/// The non-linearity after a layer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Activation {
+    /// `y = x`.
+    Identity,
+    /// `y = max(x, 0)`.
+    Relu,
+    /// `y = tanh(x)`.
+    Tanh,
+    /// `y = scale · tanh(x)`: an actor head bounded by `±scale`
+    /// (`max_action`, or BCQ's `Φ · max_action`).
+    ScaledTanh(f64),
+}
+
+impl Activation {
+    /// Replaces every pre-activation in `x` by its activation.
+    pub fn forward<T: Float>(self, x: &mut [T]) {
+        match self {
+            Activation::Identity => {}
+            Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(T::ZERO)),
+            Activation::Tanh => x.iter_mut().for_each(|v| *v = v.tanh()),
+            Activation::ScaledTanh(scale) => {
+                let s = T::from_f64(scale);
+                x.iter_mut().for_each(|v| *v = s * v.tanh());
+            }
+        }
+    }
+
+    /// Turns `dy`, the gradient with respect to the outputs `y`, into the
+    /// gradient with respect to the pre-activations, in place.
+    ///
+    /// # Panics
+    /// If the slices differ in length.
+    pub fn backward<T: Float>(self, y: &[T], dy: &mut [T]) {
+        assert_eq!(y.len(), dy.len(), "activation output and gradient differ in length");
+        match self {
+            Activation::Identity => {}
+            Activation::Relu => dy.iter_mut().zip(y).for_each(|(g, &v)| {
+                if v <= T::ZERO {
+                    *g = T::ZERO;
+                }
+            }),
+            Activation::Tanh => dy
+                .iter_mut()
+                .zip(y)
+                .for_each(|(g, &v)| *g *= T::ONE - v * v),
+            Activation::ScaledTanh(scale) => {
+                let s = T::from_f64(scale);
+                let inv = T::from_f64(1.0 / scale);
+                dy.iter_mut().zip(y).for_each(|(g, &v)| {
+                    let t = v * inv;
+                    *g *= s * (T::ONE - t * t);
+                });
+            }
+        }
+    }
+
+    /// Whether the activation is usable: a scaled tanh needs a finite, non-zero scale.
+    pub fn is_valid(self) -> bool {
+        match self {
+            Activation::ScaledTanh(s) => s.is_finite() && s != 0.0,
+            _ => true,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Checks `backward` against central differences of `forward` at points
+    /// away from ReLU's kink.
+    fn check(act: Activation) {
+        let xs: Vec<f64> = (0..41).map(|i| -2.05 + 0.1 * i as f64).collect();
+        let mut y = xs.clone();
+        act.forward(&mut y);
+        let mut g = vec![1.0; xs.len()];
+        act.backward(&y, &mut g);
+        let h = 1e-6;
+        for (i, &x) in xs.iter().enumerate() {
+            let mut p = [x + h];
+            let mut m = [x - h];
+            act.forward(&mut p);
+            act.forward(&mut m);
+            let fd = (p[0] - m[0]) / (2.0 * h);
+            assert!((fd - g[i]).abs() < 1e-8, "{act:?} at {x}: {fd} vs {}", g[i]);
+        }
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        check(Activation::Identity);
+        check(Activation::Relu);
+        check(Activation::Tanh);
+        check(Activation::ScaledTanh(0.05));
+        check(Activation::ScaledTanh(-3.0));
+    }
+}

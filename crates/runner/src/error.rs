@@ -1,0 +1,31 @@
+//! The command line's errors and their exit codes.
+
+/// An error to report to the user, with its exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// Bad input: a flag, a file, a spec (exit code 2).
+    #[error("{0}")]
+    BadInput(String),
+    /// A run that failed (exit code 1).
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl CliError {
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::BadInput(_) => 2,
+            CliError::Failed(_) => 1,
+        }
+    }
+}
+
+impl From<mjenv::EnvError> for CliError {
+    fn from(e: mjenv::EnvError) -> Self {
+        match e {
+            mjenv::EnvError::Unknown { .. } => CliError::BadInput(e.to_string()),
+            other => CliError::Failed(other.to_string()),
+        }
+    }
+}

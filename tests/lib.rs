@@ -1,0 +1,1 @@
+//! End-to-end tests of the `batchrl` binary live in `tests/`.
