@@ -27,7 +27,8 @@ pub struct EnvBench {
 impl EnvBench {
     /// The wrapper's cost relative to raw MuJoCo, in percent of the env step time.
     pub fn overhead_percent(&self) -> Option<f64> {
-        self.raw_steps_per_s.map(|raw| 100.0 * (raw / self.env_steps_per_s - 1.0))
+        self.raw_steps_per_s
+            .map(|raw| 100.0 * (raw / self.env_steps_per_s - 1.0))
     }
 }
 

@@ -139,10 +139,17 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("mjenv-broken-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("broken.xml");
-        std::fs::write(&path, "<mujoco><worldbody><body><geom type=\"nonsense\"/></body></worldbody></mujoco>").unwrap();
+        std::fs::write(
+            &path,
+            "<mujoco><worldbody><body><geom type=\"nonsense\"/></body></worldbody></mujoco>",
+        )
+        .unwrap();
         let message = load_file(&path).unwrap_err().to_string();
         assert!(message.contains("broken.xml"), "{message}");
-        assert!(message.contains("nonsense"), "MuJoCo's message missing: {message}");
+        assert!(
+            message.contains("nonsense"),
+            "MuJoCo's message missing: {message}"
+        );
         let missing = load_file(&dir.join("missing.xml")).unwrap_err().to_string();
         assert!(missing.contains("missing.xml"), "{missing}");
         std::fs::remove_dir_all(&dir).unwrap();

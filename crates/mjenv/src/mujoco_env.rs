@@ -147,7 +147,10 @@ impl<T: MujocoTask> Env for MujocoEnv<T> {
         if let Some(seed) = seed {
             self.rng = ChaCha8Rng::seed_from_u64(seed);
         }
-        let (mut qpos, mut qvel) = (std::mem::take(&mut self.qpos0), std::mem::take(&mut self.qvel0));
+        let (mut qpos, mut qvel) = (
+            std::mem::take(&mut self.qpos0),
+            std::mem::take(&mut self.qvel0),
+        );
         qpos.copy_from_slice(self.model().qpos0());
         qvel.fill(0.0);
         self.task.reset_noise(&mut qpos, &mut qvel, &mut self.rng);
@@ -193,9 +196,9 @@ impl<T: MujocoTask> Env for MujocoEnv<T> {
             return Step::faulted(Fault::NonFiniteState);
         }
         self.observe();
-        let (reward, terminal) = self
-            .task
-            .after_step(before, &self.data, &self.obs, action, self.spec.dt);
+        let (reward, terminal) =
+            self.task
+                .after_step(before, &self.data, &self.obs, action, self.spec.dt);
         Step {
             reward,
             terminal,

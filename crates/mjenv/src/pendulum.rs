@@ -89,15 +89,26 @@ impl Env for Pendulum {
     }
 
     fn step(&mut self, action: &[f64]) -> Step {
-        assert_eq!(action.len(), 1, "Pendulum-v0: action of length {}", action.len());
+        assert_eq!(
+            action.len(),
+            1,
+            "Pendulum-v0: action of length {}",
+            action.len()
+        );
         if !action[0].is_finite() {
-            log::warn!("Pendulum-v0: non-finite action {} at step {}; episode ended", action[0], self.t);
+            log::warn!(
+                "Pendulum-v0: non-finite action {} at step {}; episode ended",
+                action[0],
+                self.t
+            );
             return Step::faulted(Fault::NonFiniteAction);
         }
         let (th, thdot) = (self.theta[0], self.theta_dot[0]);
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         let cost = angle_normalize(th).powi(2) + 0.1 * thdot * thdot + 0.001 * u * u;
-        let new_thdot = thdot + (-3.0 * G / (2.0 * L) * (th + std::f64::consts::PI).sin() + 3.0 / (M * L * L) * u) * DT;
+        let new_thdot = thdot
+            + (-3.0 * G / (2.0 * L) * (th + std::f64::consts::PI).sin() + 3.0 / (M * L * L) * u)
+                * DT;
         self.theta = [th + new_thdot * DT];
         self.theta_dot = [new_thdot.clamp(-MAX_SPEED, MAX_SPEED)];
         self.t += 1;
@@ -136,7 +147,11 @@ impl Env for Pendulum {
 
     fn restore_state(&mut self, state: &[f64], t: usize) -> Result<(), EnvError> {
         if state.len() != 2 {
-            return Err(EnvError::StateSize { env: "Pendulum-v0", expected: 2, got: state.len() });
+            return Err(EnvError::StateSize {
+                env: "Pendulum-v0",
+                expected: 2,
+                got: state.len(),
+            });
         }
         if state.iter().any(|x| !x.is_finite()) {
             return Err(EnvError::NonFiniteState { env: "Pendulum-v0" });

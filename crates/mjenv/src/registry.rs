@@ -80,7 +80,11 @@ pub fn make_many(name: &str, n: usize) -> Result<Vec<Box<dyn Env>>, EnvError> {
         "HalfCheetah-v1" => shared::<HalfCheetah>(n),
         "Reacher-v1" => shared::<Reacher>(n),
         "InvertedPendulum-v1" => shared::<InvertedPendulum>(n),
-        "Pendulum-v0" => Ok((0..n).map(|_| Box::new(Pendulum::new()) as Box<dyn Env>).collect()),
-        _ => Err(EnvError::Unknown { name: name.to_string() }),
+        "Pendulum-v0" => Ok((0..n)
+            .map(|_| Box::new(Pendulum::new()) as Box<dyn Env>)
+            .collect()),
+        _ => Err(EnvError::Unknown {
+            name: name.to_string(),
+        }),
     }
 }

@@ -27,7 +27,13 @@ impl VecEnv {
             None => crate::make(name)?.spec().clone(),
         };
         let obs = vec![0.0; n * spec.obs_dim];
-        Ok(VecEnv { envs, spec, obs, active: vec![false; n], steps: vec![None; n] })
+        Ok(VecEnv {
+            envs,
+            spec,
+            obs,
+            active: vec![false; n],
+            steps: vec![None; n],
+        })
     }
 
     /// Number of instances.
@@ -99,7 +105,11 @@ impl VecEnv {
     /// If `actions` has the wrong length.
     pub fn step(&mut self, actions: &[f64]) -> &[Option<Step>] {
         let (a, d) = (self.spec.act_dim, self.spec.obs_dim);
-        assert_eq!(actions.len(), self.len() * a, "VecEnv::step: actions of wrong length");
+        assert_eq!(
+            actions.len(),
+            self.len() * a,
+            "VecEnv::step: actions of wrong length"
+        );
         for (i, env) in self.envs.iter_mut().enumerate() {
             if !self.active[i] {
                 self.steps[i] = None;

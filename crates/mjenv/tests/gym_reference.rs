@@ -7,7 +7,9 @@
 use mjenv::{Env, HalfCheetah, Hopper, InvertedPendulum, MujocoEnv, MujocoTask, Reacher, Walker2d};
 
 fn parse(line: &str) -> Vec<f64> {
-    line.split_whitespace().map(|x| x.parse().expect("a float")).collect()
+    line.split_whitespace()
+        .map(|x| x.parse().expect("a float"))
+        .collect()
 }
 
 fn replay<T: MujocoTask>(fixture: &str) {
@@ -22,7 +24,13 @@ fn replay<T: MujocoTask>(fixture: &str) {
         assert_eq!(row.len(), nu + nq + nv);
         let step = env.step(&row[..nu]);
         assert_eq!(step.fault, None);
-        for (i, (ours, gym)) in env.qpos().iter().chain(env.qvel()).zip(&row[nu..]).enumerate() {
+        for (i, (ours, gym)) in env
+            .qpos()
+            .iter()
+            .chain(env.qvel())
+            .zip(&row[nu..])
+            .enumerate()
+        {
             assert_eq!(
                 ours.to_bits(),
                 gym.to_bits(),

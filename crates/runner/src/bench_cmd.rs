@@ -33,14 +33,20 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             );
             for name in &names {
                 let b = mjenv::bench::run(name, steps, 0)?;
-                let raw = b.raw_steps_per_s.map_or("-".to_string(), |r| format!("{r:.0}"));
-                let overhead = b.overhead_percent().map_or("-".to_string(), |o| format!("{o:.1}%"));
+                let raw = b
+                    .raw_steps_per_s
+                    .map_or("-".to_string(), |r| format!("{r:.0}"));
+                let overhead = b
+                    .overhead_percent()
+                    .map_or("-".to_string(), |o| format!("{o:.1}%"));
                 println!(
                     "{:<22}{:>9}{:>10}{:>16.0}{:>22}{:>11}",
                     b.name, b.steps, b.episodes, b.env_steps_per_s, raw, overhead
                 );
             }
-            println!("(single thread; overhead = raw rate / env rate − 1, the wrapper's share over bare MuJoCo)");
+            println!(
+                "(single thread; overhead = raw rate / env rate − 1, the wrapper's share over bare MuJoCo)"
+            );
             Ok(())
         }
     }

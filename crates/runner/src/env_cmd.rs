@@ -52,7 +52,10 @@ pub enum Policy {
 pub fn run(cmd: EnvCommand) -> Result<(), CliError> {
     match cmd {
         EnvCommand::List => {
-            println!("{:<22}{:>5}{:>5}{:>9}{:>11}  model", "env", "obs", "act", "dt", "max_steps");
+            println!(
+                "{:<22}{:>5}{:>5}{:>9}{:>11}  model",
+                "env", "obs", "act", "dt", "max_steps"
+            );
             for name in TASK_NAMES {
                 let env = make(name)?;
                 let s = env.spec();
@@ -69,17 +72,32 @@ pub fn run(cmd: EnvCommand) -> Result<(), CliError> {
             print!("{}", describe(env.spec()));
             Ok(())
         }
-        EnvCommand::Rollout { env, seed, steps, policy, out } => {
+        EnvCommand::Rollout {
+            env,
+            seed,
+            steps,
+            policy,
+            out,
+        } => {
             let mut env = make(&env)?;
             let written = rollout(env.as_mut(), seed, steps, policy, &out)?;
-            eprintln!("wrote {written} steps of {} to {}", env.spec().name, out.display());
+            eprintln!(
+                "wrote {written} steps of {} to {}",
+                env.spec().name,
+                out.display()
+            );
             Ok(())
         }
     }
 }
 
 fn describe(s: &EnvSpec) -> String {
-    let bounds = |v: &[f64]| v.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", ");
+    let bounds = |v: &[f64]| {
+        v.iter()
+            .map(|b| b.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let mut text = format!(
         "name        {}\nobs_dim     {}\nact_dim     {}\naction_low  [{}]\naction_high [{}]\n\
          timestep    {}\nframe_skip  {}\ndt          {}\nmax_steps   {}\nnq          {}\nnv          {}\n",
@@ -104,7 +122,13 @@ fn describe(s: &EnvSpec) -> String {
 
 /// Writes one episode to `out` (atomically: a temp file renamed into place)
 /// and returns the number of steps written.
-fn rollout(env: &mut dyn Env, seed: u64, steps: usize, policy: Policy, out: &Path) -> Result<usize, CliError> {
+fn rollout(
+    env: &mut dyn Env,
+    seed: u64,
+    steps: usize,
+    policy: Policy,
+    out: &Path,
+) -> Result<usize, CliError> {
     let spec = env.spec().clone();
     let io_err = |e: std::io::Error| CliError::BadInput(format!("{}: {e}", out.display()));
     let tmp = out.with_extension("csv.tmp");
@@ -131,14 +155,29 @@ fn rollout(env: &mut dyn Env, seed: u64, steps: usize, policy: Policy, out: &Pat
         }
         row.clear();
         row += &env.t().to_string();
-        for x in env.qpos().iter().chain(env.qvel()).chain(env.observation()).chain(&action) {
+        for x in env
+            .qpos()
+            .iter()
+            .chain(env.qvel())
+            .chain(env.observation())
+            .chain(&action)
+        {
             row += &format!(",{x}");
         }
         let step = env.step(&action);
         if let Some(fault) = step.fault {
-            return Err(CliError::Failed(format!("{}: {fault} at step {}", spec.name, env.t())));
+            return Err(CliError::Failed(format!(
+                "{}: {fault} at step {}",
+                spec.name,
+                env.t()
+            )));
         }
-        row += &format!(",{},{},{}", step.reward, u8::from(step.terminal), u8::from(step.truncated));
+        row += &format!(
+            ",{},{},{}",
+            step.reward,
+            u8::from(step.terminal),
+            u8::from(step.truncated)
+        );
         writeln!(w, "{row}").map_err(io_err)?;
         written += 1;
         if step.done() {

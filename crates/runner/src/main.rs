@@ -10,7 +10,6 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-
 /// Offline ("batch") reinforcement learning on MuJoCo: BCQ and its baselines.
 #[derive(Parser)]
 #[command(name = "batchrl", version, about, propagate_version = true)]

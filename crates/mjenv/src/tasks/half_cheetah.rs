@@ -33,7 +33,14 @@ impl MujocoTask for HalfCheetah {
         data.qpos()[0]
     }
 
-    fn after_step(&self, x_before: f64, data: &Data, _: &[f64], action: &[f64], dt: f64) -> (f64, bool) {
+    fn after_step(
+        &self,
+        x_before: f64,
+        data: &Data,
+        _: &[f64],
+        action: &[f64],
+        dt: f64,
+    ) -> (f64, bool) {
         let reward = (data.qpos()[0] - x_before) / dt - 0.1 * squared_norm(action);
         (reward, false)
     }

@@ -31,7 +31,14 @@ impl MujocoTask for Hopper {
         data.qpos()[0]
     }
 
-    fn after_step(&self, x_before: f64, data: &Data, _: &[f64], action: &[f64], dt: f64) -> (f64, bool) {
+    fn after_step(
+        &self,
+        x_before: f64,
+        data: &Data,
+        _: &[f64],
+        action: &[f64],
+        dt: f64,
+    ) -> (f64, bool) {
         let (qpos, qvel) = (data.qpos(), data.qvel());
         let reward = (qpos[0] - x_before) / dt + 1.0 - 1e-3 * squared_norm(action);
         let (z, angle) = (qpos[1], qpos[2]);
