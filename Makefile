@@ -13,7 +13,7 @@ build: setup
 	$(CARGO) build --release --locked -p runner
 
 ## test: every unit, integration and end-to-end test (optimised build)
-test: setup
+test: build
 	$(CARGO) test --release --locked --workspace
 
 ## run: the quickstart

@@ -129,10 +129,25 @@ fn rollout(
     policy: Policy,
     out: &Path,
 ) -> Result<usize, CliError> {
+    let tmp = out.with_extension("csv.tmp");
+    let result = write_rollout(env, seed, steps, policy, out, &tmp);
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn write_rollout(
+    env: &mut dyn Env,
+    seed: u64,
+    steps: usize,
+    policy: Policy,
+    out: &Path,
+    tmp: &Path,
+) -> Result<usize, CliError> {
     let spec = env.spec().clone();
     let io_err = |e: std::io::Error| CliError::BadInput(format!("{}: {e}", out.display()));
-    let tmp = out.with_extension("csv.tmp");
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io_err)?);
+    let mut w = std::io::BufWriter::new(std::fs::File::create(tmp).map_err(io_err)?);
 
     let mut header = vec!["t".to_string()];
     header.extend((0..spec.nq).map(|i| format!("qpos_{i}")));
@@ -186,6 +201,6 @@ fn rollout(
     }
     w.flush().map_err(io_err)?;
     drop(w);
-    std::fs::rename(&tmp, out).map_err(io_err)?;
+    std::fs::rename(tmp, out).map_err(io_err)?;
     Ok(written)
 }
