@@ -34,11 +34,26 @@ impl EnvBench {
 
 /// Measures `name` over `steps` env steps with uniform random actions (seeded),
 /// resetting whenever an episode ends; then replays the very same episodes
-/// (start states and actions) through bare `mj_step` calls.
+/// (start states and actions) through bare `mj_step` calls. Both are timed
+/// `repeats` times, alternating, and the best rate of each is kept, which
+/// damps the noise of a shared machine.
 ///
 /// # Errors
 /// As [`make`].
-pub fn run(name: &str, steps: usize, seed: u64) -> Result<EnvBench, EnvError> {
+pub fn run(name: &str, steps: usize, seed: u64, repeats: usize) -> Result<EnvBench, EnvError> {
+    let mut best = measure(name, steps, seed)?;
+    for _ in 1..repeats {
+        let next = measure(name, steps, seed)?;
+        best.env_steps_per_s = best.env_steps_per_s.max(next.env_steps_per_s);
+        best.raw_steps_per_s = best
+            .raw_steps_per_s
+            .zip(next.raw_steps_per_s)
+            .map(|(a, b)| a.max(b));
+    }
+    Ok(best)
+}
+
+fn measure(name: &str, steps: usize, seed: u64) -> Result<EnvBench, EnvError> {
     let mut env = make(name)?;
     let spec = env.spec().clone();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -99,9 +99,9 @@ fn vec_env_steps_each_instance_as_alone() {
     let n = 4;
     let mut venv = VecEnv::new(name, n).unwrap();
     let mut singles: Vec<_> = (0..n).map(|_| make(name).unwrap()).collect();
-    for i in 0..n {
+    for (i, single) in singles.iter_mut().enumerate() {
         venv.reset(i, Some(i as u64));
-        singles[i].reset(Some(i as u64));
+        single.reset(Some(i as u64));
     }
     let (a, d) = (venv.spec().act_dim, venv.spec().obs_dim);
     let mut rng = ChaCha8Rng::seed_from_u64(0);

@@ -16,12 +16,19 @@ pub enum BenchCommand {
         /// Only these tasks (comma-separated); all by default.
         #[arg(long, value_delimiter = ',')]
         envs: Vec<String>,
+        /// Timings per task; the best of each rate is reported.
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
     },
 }
 
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
     match cmd {
-        BenchCommand::Env { steps, envs } => {
+        BenchCommand::Env {
+            steps,
+            envs,
+            repeats,
+        } => {
             let names: Vec<String> = if envs.is_empty() {
                 TASK_NAMES.iter().map(|s| s.to_string()).collect()
             } else {
@@ -32,7 +39,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                 "env", "steps", "episodes", "env steps/s", "raw mj_step/s ÷ skip", "overhead"
             );
             for name in &names {
-                let b = mjenv::bench::run(name, steps, 0)?;
+                let b = mjenv::bench::run(name, steps, 0, repeats.max(1))?;
                 let raw = b
                     .raw_steps_per_s
                     .map_or("-".to_string(), |r| format!("{r:.0}"));
