@@ -23,9 +23,10 @@ run: build
 	$(BATCHRL) env rollout --env Hopper-v1 --seed 0 --steps 1000 --policy random --out results/quickstart/hopper-random.csv
 	@echo "quickstart: one Hopper-v1 episode under a random policy is in results/quickstart/hopper-random.csv"
 
-## bench: throughput tables (env steps/s against raw MuJoCo)
+## bench: throughput tables (env steps/s against raw MuJoCo; network GFLOP/s against the sgemm peak)
 bench: build
 	$(BATCHRL) bench env
+	$(BATCHRL) bench nn
 
 ## lint: formatting and clippy, as CI would want them
 lint: setup

@@ -101,8 +101,9 @@ fn measure(name: &str, steps: usize, seed: u64) -> Result<EnvBench, EnvError> {
     })
 }
 
-/// Replays the episodes with nothing but `mj_setState`, `mj_forward` at each
-/// start (as a reset does) and `frame_skip` × (`ctrl` ← action, `mj_step`).
+/// Replays the episodes with nothing but the MuJoCo calls an env makes:
+/// `mj_resetData`, `mj_setState` and `mj_forward` at each start (a reset), then
+/// `frame_skip` × (`ctrl` ← action, `mj_step`) per env step.
 fn raw_replay(
     file: crate::ModelFile,
     spec: &crate::EnvSpec,
@@ -115,6 +116,7 @@ fn raw_replay(
     let mut next = 0;
     for i in 0..n {
         if next < starts.len() && starts[next].0 == i {
+            data.reset();
             data.set_state(&starts[next].1, crate::mujoco_env::SNAPSHOT_SPEC)
                 .expect("a state of this model");
             data.forward();

@@ -37,14 +37,17 @@ impl Activation {
     /// # Panics
     /// If the slices differ in length.
     pub fn backward<T: Float>(self, y: &[T], dy: &mut [T]) {
-        assert_eq!(y.len(), dy.len(), "activation output and gradient differ in length");
+        assert_eq!(
+            y.len(),
+            dy.len(),
+            "activation output and gradient differ in length"
+        );
         match self {
             Activation::Identity => {}
-            Activation::Relu => dy.iter_mut().zip(y).for_each(|(g, &v)| {
-                if v <= T::ZERO {
-                    *g = T::ZERO;
-                }
-            }),
+            Activation::Relu => dy
+                .iter_mut()
+                .zip(y)
+                .for_each(|(g, &v)| *g = if v > T::ZERO { *g } else { T::ZERO }),
             Activation::Tanh => dy
                 .iter_mut()
                 .zip(y)

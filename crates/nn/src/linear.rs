@@ -4,7 +4,7 @@
 use rand::{Rng, RngExt};
 
 use crate::matmul::{View, ViewMut, matmul};
-use crate::{Float, Matrix, Parameters};
+use crate::{Activation, Float, Matrix, Parameters};
 
 /// A fully connected layer with PyTorch's `nn.Linear` parameter layout
 /// (`weight: [out, in]`, `bias: [out]`) and its gradients.
@@ -32,7 +32,10 @@ impl<T: Float> Linear<T> {
     /// # Panics
     /// If there are no input blocks.
     pub fn new<R: Rng + ?Sized>(blocks: &[usize], out_features: usize, rng: &mut R) -> Self {
-        assert!(!blocks.is_empty(), "a linear layer needs at least one input block");
+        assert!(
+            !blocks.is_empty(),
+            "a linear layer needs at least one input block"
+        );
         let in_features: usize = blocks.iter().sum();
         let bound = 1.0 / (in_features.max(1) as f64).sqrt();
         let mut draw = || T::from_f64(rng.random_range(-bound..bound));
@@ -108,11 +111,15 @@ impl<T: Float> Linear<T> {
     /// # Panics
     /// If the inputs do not match the block widths or differ in row count.
     pub fn forward(&self, inputs: &[&Matrix<T>], y: &mut Matrix<T>) {
-        assert_eq!(inputs.len(), self.blocks.len(), "wrong number of input blocks");
-        self.forward_bias(inputs[0].rows(), y);
+        assert_eq!(
+            inputs.len(),
+            self.blocks.len(),
+            "wrong number of input blocks"
+        );
         for (k, x) in inputs.iter().enumerate() {
-            self.forward_block(k, x, y);
+            self.forward_block(k, x, y, k > 0);
         }
+        self.add_bias_and_activate(y, Activation::Identity);
     }
 
     /// Gradients for `dy = ∂L/∂y` at `inputs`: overwrites the parameter
@@ -121,36 +128,69 @@ impl<T: Float> Linear<T> {
     /// # Panics
     /// If the shapes do not match the layer.
     pub fn backward(&mut self, inputs: &[&Matrix<T>], dy: &Matrix<T>, dx: &mut [Matrix<T>]) {
-        assert_eq!(inputs.len(), self.blocks.len(), "wrong number of input blocks");
-        assert_eq!(dx.len(), self.blocks.len(), "wrong number of input gradients");
+        assert_eq!(
+            inputs.len(),
+            self.blocks.len(),
+            "wrong number of input blocks"
+        );
+        assert_eq!(
+            dx.len(),
+            self.blocks.len(),
+            "wrong number of input gradients"
+        );
         self.backward_bias(dy);
         for (k, (x, g)) in inputs.iter().zip(dx.iter_mut()).enumerate() {
             self.backward_block(k, x, dy, g);
         }
     }
 
-    /// Sets `y` to `rows × out` with every row equal to the bias.
-    pub(crate) fn forward_bias(&self, rows: usize, y: &mut Matrix<T>) {
-        y.resize(rows, self.out_features);
-        for r in 0..rows {
-            y.row_mut(r).copy_from_slice(&self.bias);
+    /// Adds the bias to every row of `y` and applies `activation`, row by
+    /// row while the row is in cache.
+    pub(crate) fn add_bias_and_activate(&self, y: &mut Matrix<T>, activation: Activation) {
+        for r in 0..y.rows() {
+            let row = y.row_mut(r);
+            row.iter_mut().zip(&self.bias).for_each(|(v, &b)| *v += b);
+            activation.forward(row);
         }
     }
 
-    /// `y += x · W_kᵀ` for input block `k`.
-    pub(crate) fn forward_block(&self, k: usize, x: &Matrix<T>, y: &mut Matrix<T>) {
+    /// `y = x · W_kᵀ` for input block `k` (`y` resized to `rows × out`), or
+    /// `y += x · W_kᵀ` when `accumulate`.
+    pub(crate) fn forward_block(
+        &self,
+        k: usize,
+        x: &Matrix<T>,
+        y: &mut Matrix<T>,
+        accumulate: bool,
+    ) {
+        if !accumulate {
+            y.resize(x.rows(), self.out_features);
+        }
         let width = self.blocks[k];
         assert_eq!(x.cols(), width, "input block {k} has the wrong width");
-        assert_eq!(x.rows(), y.rows(), "input block {k} has the wrong row count");
+        assert_eq!(
+            x.rows(),
+            y.rows(),
+            "input block {k} has the wrong row count"
+        );
         let (m, n) = (x.rows(), self.out_features);
         let wt = View::new(&self.weight, self.offsets[k], n, width, self.in_features, 1).t();
         let xv = View::new(x.as_slice(), 0, m, width, width, 1);
-        matmul(ViewMut::new(y.as_mut_slice(), 0, m, n, n, 1), xv, wt, true);
+        matmul(
+            ViewMut::new(y.as_mut_slice(), 0, m, n, n, 1),
+            xv,
+            wt,
+            accumulate,
+        );
     }
 
     /// Bias gradient: the column sums of `dy`.
     pub(crate) fn backward_bias(&mut self, dy: &Matrix<T>) {
-        assert_eq!(dy.cols(), self.out_features, "output gradient has the wrong width");
+        assert_eq!(
+            dy.cols(),
+            self.out_features,
+            "output gradient has the wrong width"
+        );
         self.grad_bias.fill(T::ZERO);
         for r in 0..dy.rows() {
             for (g, &d) in self.grad_bias.iter_mut().zip(dy.row(r)) {
@@ -161,29 +201,47 @@ impl<T: Float> Linear<T> {
 
     /// Weight gradient of block `k`, `dW_k = dyᵀ · x`, and its input
     /// gradient `dx = dy · W_k`.
-    pub(crate) fn backward_block(&mut self, k: usize, x: &Matrix<T>, dy: &Matrix<T>, dx: &mut Matrix<T>) {
+    fn backward_block(&mut self, k: usize, x: &Matrix<T>, dy: &Matrix<T>, dx: &mut Matrix<T>) {
         self.backward_block_params(k, x, dy);
         self.backward_block_input(k, dy, dx);
     }
 
-    fn backward_block_params(&mut self, k: usize, x: &Matrix<T>, dy: &Matrix<T>) {
+    /// Weight gradient of block `k`: `dW_k = dyᵀ · x`.
+    pub(crate) fn backward_block_params(&mut self, k: usize, x: &Matrix<T>, dy: &Matrix<T>) {
         let width = self.blocks[k];
         assert_eq!(x.cols(), width, "input block {k} has the wrong width");
-        assert_eq!(x.rows(), dy.rows(), "input block {k} has the wrong row count");
+        assert_eq!(
+            x.rows(),
+            dy.rows(),
+            "input block {k} has the wrong row count"
+        );
         let (m, n) = (dy.rows(), self.out_features);
         let dyt = View::new(dy.as_slice(), 0, m, n, n, 1).t();
         let xv = View::new(x.as_slice(), 0, m, width, width, 1);
-        let gw = ViewMut::new(&mut self.grad_weight, self.offsets[k], n, width, self.in_features, 1);
+        let gw = ViewMut::new(
+            &mut self.grad_weight,
+            self.offsets[k],
+            n,
+            width,
+            self.in_features,
+            1,
+        );
         matmul(gw, dyt, xv, false);
     }
 
-    fn backward_block_input(&self, k: usize, dy: &Matrix<T>, dx: &mut Matrix<T>) {
+    /// Input gradient of block `k`: `dx = dy · W_k`.
+    pub(crate) fn backward_block_input(&self, k: usize, dy: &Matrix<T>, dx: &mut Matrix<T>) {
         let width = self.blocks[k];
         let (m, n) = (dy.rows(), self.out_features);
         dx.resize(m, width);
         let dyv = View::new(dy.as_slice(), 0, m, n, n, 1);
         let w = View::new(&self.weight, self.offsets[k], n, width, self.in_features, 1);
-        matmul(ViewMut::new(dx.as_mut_slice(), 0, m, width, width, 1), dyv, w, false);
+        matmul(
+            ViewMut::new(dx.as_mut_slice(), 0, m, width, width, 1),
+            dyv,
+            w,
+            false,
+        );
     }
 }
 
@@ -230,13 +288,20 @@ mod tests {
     fn loss(layer: &Linear<f64>, xs: &[&Matrix<f64>], r: &Matrix<f64>) -> f64 {
         let mut y = Matrix::zeros(0, 0);
         layer.forward(xs, &mut y);
-        y.as_slice().iter().zip(r.as_slice()).map(|(a, b)| a * b).sum()
+        y.as_slice()
+            .iter()
+            .zip(r.as_slice())
+            .map(|(a, b)| a * b)
+            .sum()
     }
 
     fn check(blocks: &[usize], out: usize) {
         let mut g = rng(7);
         let mut layer = Linear::<f64>::new(blocks, out, &mut g);
-        let mut xs: Vec<Matrix<f64>> = blocks.iter().map(|&w| random_matrix(5, w, &mut g)).collect();
+        let mut xs: Vec<Matrix<f64>> = blocks
+            .iter()
+            .map(|&w| random_matrix(5, w, &mut g))
+            .collect();
         let r = random_matrix(5, out, &mut g);
         let mut dx = vec![Matrix::zeros(0, 0); blocks.len()];
         {
@@ -266,7 +331,11 @@ mod tests {
                 xs[k].as_mut_slice()[j] -= 2.0 * h;
                 let down = loss(&layer, &xs.iter().collect::<Vec<_>>(), &r);
                 xs[k].as_mut_slice()[j] += h;
-                assert_grad_close(dx[k].as_slice()[j], (up - down) / (2.0 * h), &format!("input {k}[{j}]"));
+                assert_grad_close(
+                    dx[k].as_slice()[j],
+                    (up - down) / (2.0 * h),
+                    &format!("input {k}[{j}]"),
+                );
             }
         }
     }
@@ -290,7 +359,11 @@ mod tests {
         whole.bias_mut().copy_from_slice(layer.bias());
         let s = random_matrix(6, 3, &mut g);
         let a = random_matrix(6, 2, &mut g);
-        let sa = Matrix::from_fn(6, 5, |i, j| if j < 3 { s.get(i, j) } else { a.get(i, j - 3) });
+        let sa = Matrix::from_fn(
+            6,
+            5,
+            |i, j| if j < 3 { s.get(i, j) } else { a.get(i, j - 3) },
+        );
         let (mut y1, mut y2) = (Matrix::zeros(0, 0), Matrix::zeros(0, 0));
         layer.forward(&[&s, &a], &mut y1);
         whole.forward(&[&sa], &mut y2);
@@ -303,7 +376,13 @@ mod tests {
     fn initialisation_is_pytorch_uniform() {
         let layer = Linear::<f32>::new(&[16], 64, &mut rng(1));
         let bound = 0.25;
-        assert!(layer.weight().iter().chain(layer.bias()).all(|w| w.abs() <= bound));
+        assert!(
+            layer
+                .weight()
+                .iter()
+                .chain(layer.bias())
+                .all(|w| w.abs() <= bound)
+        );
         let max = layer.weight().iter().fold(0.0f32, |m, w| m.max(w.abs()));
         assert!(max > 0.9 * bound, "weights should fill the range");
     }

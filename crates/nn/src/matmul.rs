@@ -1,5 +1,25 @@
 //! The one matrix product everything else is built on: `C (+)= A · B` over
 //! strided views, single-threaded.
+//!
+//! Backend chosen by measurement on the project machine (2-core Sapphire
+//! Rapids Xeon with AVX-512, one thread, f32, GFLOP/s, median of repeats,
+//! `A`/`B` row-major unless marked ᵀ):
+//!
+//! | shape `m×k×n`                      | matrixmultiply 0.3.11 (avx512) | gemm 0.19 (x86-v4) |
+//! |------------------------------------|------:|------:|
+//! | 2048×2048×2048 (peak)              | 180 | 217 |
+//! | 100×750×750, `Bᵀ` (forward)        | 141 | 161 |
+//! | 100×750×750 (backward `dx`)        | 152 | 178 |
+//! | 750×100×750, `Aᵀ` (backward `dW`)  | 187 | 202 |
+//! | 100×14×750, `Bᵀ` (first layer)     | 119 | 130 |
+//! | 1000×750×750, `Bᵀ` (1000-row pass) | 188 | 213 |
+//! | 1000×750×3, `Bᵀ` (output head)     |  18 |  21 |
+//!
+//! `gemm` (pure Rust, runtime-dispatched AVX-512 kernels, its `rayon`
+//! feature off) wins every shape that matters by 8–20 % and is used for both
+//! `f32` and `f64`. Storing weights transposed does not help: it moves the
+//! slow transposed operand from the forward product to the backward `dx`
+//! product. Weights stay in PyTorch's `[out, in]` layout.
 
 use crate::Float;
 
@@ -31,15 +51,37 @@ impl<'a, T> View<'a, T> {
     ///
     /// # Panics
     /// If the view reaches past the end of `data`.
-    pub fn new(data: &'a [T], offset: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
+    pub fn new(
+        data: &'a [T],
+        offset: usize,
+        rows: usize,
+        cols: usize,
+        rs: usize,
+        cs: usize,
+    ) -> Self {
         let data = &data[offset.min(data.len())..];
-        assert!(in_bounds(data.len(), rows, cols, rs, cs), "matrix view out of bounds");
-        Self { data, rows, cols, rs, cs }
+        assert!(
+            in_bounds(data.len(), rows, cols, rs, cs),
+            "matrix view out of bounds"
+        );
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        }
     }
 
     /// The transposed view.
     pub fn t(self) -> Self {
-        Self { data: self.data, rows: self.cols, cols: self.rows, rs: self.cs, cs: self.rs }
+        Self {
+            data: self.data,
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+        }
     }
 }
 
@@ -48,23 +90,47 @@ impl<'a, T> ViewMut<'a, T> {
     ///
     /// # Panics
     /// If the view reaches past the end of `data`, or rows overlap.
-    pub fn new(data: &'a mut [T], offset: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
+    pub fn new(
+        data: &'a mut [T],
+        offset: usize,
+        rows: usize,
+        cols: usize,
+        rs: usize,
+        cs: usize,
+    ) -> Self {
         let start = offset.min(data.len());
         let data = &mut data[start..];
-        assert!(in_bounds(data.len(), rows, cols, rs, cs), "matrix view out of bounds");
+        assert!(
+            in_bounds(data.len(), rows, cols, rs, cs),
+            "matrix view out of bounds"
+        );
         assert!(
             rows <= 1 || cols <= 1 || rs >= cols * cs || cs >= rows * rs,
             "writable matrix view aliases itself"
         );
-        Self { data, rows, cols, rs, cs }
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        }
     }
 }
+
+/// Name of the GEMM implementation, for reports.
+pub(crate) const BACKEND: &str = "gemm 0.19 (AVX-512, no threads)";
 
 /// `c = a · b`, or `c += a · b` when `accumulate`.
 ///
 /// # Panics
 /// If the shapes do not agree.
-pub(crate) fn matmul<T: Float>(c: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, accumulate: bool) {
+pub(crate) fn matmul<T: Float>(
+    c: ViewMut<'_, T>,
+    a: View<'_, T>,
+    b: View<'_, T>,
+    accumulate: bool,
+) {
     assert_eq!(a.cols, b.rows, "inner dimensions differ");
     assert_eq!((c.rows, c.cols), (a.rows, b.cols), "output shape differs");
     let (m, k, n) = (a.rows, a.cols, b.cols);
@@ -135,7 +201,10 @@ mod tests {
             let want = naive(m, k, n, &a, &b);
             for (a_view, b_view) in [
                 (View::new(&a, 0, m, k, k, 1), View::new(&b, 0, k, n, n, 1)),
-                (View::new(&at, 0, k, m, m, 1).t(), View::new(&bt, 0, n, k, k, 1).t()),
+                (
+                    View::new(&at, 0, k, m, m, 1).t(),
+                    View::new(&bt, 0, n, k, k, 1).t(),
+                ),
             ] {
                 let mut c = vec![1.0; m * n];
                 matmul(ViewMut::new(&mut c, 0, m, n, n, 1), a_view, b_view, false);

@@ -24,9 +24,17 @@ pub trait Parameters<T: Float> {
 }
 
 fn assert_same_layout<T: Float>(a: &impl Parameters<T>, b: &impl Parameters<T>) {
-    assert_eq!(a.num_tensors(), b.num_tensors(), "networks differ in tensor count");
+    assert_eq!(
+        a.num_tensors(),
+        b.num_tensors(),
+        "networks differ in tensor count"
+    );
     for i in 0..a.num_tensors() {
-        assert_eq!(a.tensor(i).len(), b.tensor(i).len(), "networks differ in tensor {i}");
+        assert_eq!(
+            a.tensor(i).len(),
+            b.tensor(i).len(),
+            "networks differ in tensor {i}"
+        );
     }
 }
 
@@ -35,7 +43,11 @@ fn assert_same_layout<T: Float>(a: &impl Parameters<T>, b: &impl Parameters<T>) 
 ///
 /// # Panics
 /// If the two networks do not have the same tensor layout.
-pub fn polyak_update<T: Float>(target: &mut impl Parameters<T>, source: &impl Parameters<T>, tau: f64) {
+pub fn polyak_update<T: Float>(
+    target: &mut impl Parameters<T>,
+    source: &impl Parameters<T>,
+    tau: f64,
+) {
     assert_same_layout(target, source);
     let tau_t = T::from_f64(tau);
     let keep = T::from_f64(1.0 - tau);

@@ -20,10 +20,43 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// GFLOP/s of the networks that dominate BCQ (forward and backward), next to
+    /// this machine's single-core sgemm peak measured in the same run.
+    Nn {
+        /// Seconds of timing per case.
+        #[arg(long, default_value_t = 1.5)]
+        seconds: f64,
+        /// State dimension of the networks (11 is Hopper, 17 HalfCheetah).
+        #[arg(long, default_value_t = 11)]
+        state_dim: usize,
+        /// Action dimension of the networks (3 is Hopper, 6 HalfCheetah).
+        #[arg(long, default_value_t = 3)]
+        action_dim: usize,
+    },
 }
 
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
     match cmd {
+        BenchCommand::Nn {
+            seconds,
+            state_dim,
+            action_dim,
+        } => {
+            if !(seconds > 0.0 && seconds.is_finite()) || state_dim == 0 || action_dim == 0 {
+                return Err(CliError::BadInput(
+                    "bench nn: --seconds must be positive, --state-dim and --action-dim at least 1"
+                        .into(),
+                ));
+            }
+            let options = nn::bench::BenchOptions {
+                time_per_case: std::time::Duration::from_secs_f64(seconds),
+                state_dim,
+                action_dim,
+                ..Default::default()
+            };
+            print!("{}", nn::bench::run(&options));
+            Ok(())
+        }
         BenchCommand::Env {
             steps,
             envs,
@@ -52,7 +85,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                 );
             }
             println!(
-                "(single thread; overhead = raw rate / env rate − 1, the wrapper's share over bare MuJoCo)"
+                "(single thread, best of {repeats}; raw = the same episodes through bare mj_resetData/mj_setState/mj_forward/mj_step; overhead = raw rate / env rate − 1)"
             );
             Ok(())
         }

@@ -1,0 +1,245 @@
+//! Adam with the exact update of `torch.optim.Adam` (L2 `weight_decay` added
+//! to the gradient, not AdamW).
+
+use crate::{Float, Parameters};
+
+/// Hyperparameters of [`Adam`]; the defaults are PyTorch's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamConfig {
+    /// Learning rate (default 1e-3).
+    pub lr: f64,
+    /// Decay of the first-moment estimate (default 0.9).
+    pub beta1: f64,
+    /// Decay of the second-moment estimate (default 0.999).
+    pub beta2: f64,
+    /// Added to `√v̂` in the denominator (default 1e-8).
+    pub eps: f64,
+    /// L2 penalty: `weight_decay · θ` is added to the gradient (default 0).
+    pub weight_decay: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        Self {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+        }
+    }
+}
+
+impl AdamConfig {
+    /// The PyTorch defaults with learning rate `lr`.
+    pub fn with_lr(lr: f64) -> Self {
+        Self {
+            lr,
+            ..Self::default()
+        }
+    }
+
+    /// The same configuration with L2 penalty `weight_decay`.
+    pub fn weight_decay(self, weight_decay: f64) -> Self {
+        Self {
+            weight_decay,
+            ..self
+        }
+    }
+}
+
+/// The Adam optimiser state for one network: step count and the first and
+/// second moment of every parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adam<T = f32> {
+    config: AdamConfig,
+    step: u64,
+    m: Vec<Vec<T>>,
+    v: Vec<Vec<T>>,
+}
+
+impl<T: Float> Adam<T> {
+    /// Fresh state (zero moments, step 0) for the parameters of `net`.
+    pub fn new(net: &impl Parameters<T>, config: AdamConfig) -> Self {
+        let zeros: Vec<Vec<T>> = (0..net.num_tensors())
+            .map(|i| vec![T::ZERO; net.tensor(i).len()])
+            .collect();
+        Self {
+            config,
+            step: 0,
+            m: zeros.clone(),
+            v: zeros,
+        }
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &AdamConfig {
+        &self.config
+    }
+
+    /// Changes the learning rate for subsequent steps.
+    pub fn set_lr(&mut self, lr: f64) {
+        self.config.lr = lr;
+    }
+
+    /// Number of steps taken.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// First-moment estimates, one vector per parameter tensor.
+    pub fn first_moments(&self) -> &[Vec<T>] {
+        &self.m
+    }
+
+    /// Second-moment estimates, one vector per parameter tensor.
+    pub fn second_moments(&self) -> &[Vec<T>] {
+        &self.v
+    }
+
+    /// Restores a saved state: step count and both moments.
+    pub(crate) fn restore(&mut self, step: u64, m: Vec<Vec<T>>, v: Vec<Vec<T>>) {
+        self.step = step;
+        self.m = m;
+        self.v = v;
+    }
+
+    /// One update of every parameter of `net` from its current gradient:
+    ///
+    /// ```text
+    /// g ← g + weight_decay·θ
+    /// m ← m + (1−β₁)(g − m)            v ← β₂v + (1−β₂)g²
+    /// θ ← θ − lr/(1−β₁ᵗ) · m / (√v / √(1−β₂ᵗ) + ε)
+    /// ```
+    ///
+    /// # Panics
+    /// If `net` does not have the layout this state was created for.
+    pub fn step(&mut self, net: &mut impl Parameters<T>) {
+        assert_eq!(
+            net.num_tensors(),
+            self.m.len(),
+            "optimiser built for another network"
+        );
+        self.step += 1;
+        let c = &self.config;
+        let t = self.step as f64;
+        let step_size = T::from_f64(c.lr / (1.0 - c.beta1.powf(t)));
+        let bc2_sqrt = T::from_f64((1.0 - c.beta2.powf(t)).sqrt());
+        let (b1c, b2, b2c) = (
+            T::from_f64(1.0 - c.beta1),
+            T::from_f64(c.beta2),
+            T::from_f64(1.0 - c.beta2),
+        );
+        let (eps, wd) = (T::from_f64(c.eps), T::from_f64(c.weight_decay));
+        let decay = c.weight_decay != 0.0;
+        for (i, (m, v)) in self.m.iter_mut().zip(&mut self.v).enumerate() {
+            let (theta, grad) = net.tensor_mut(i);
+            assert_eq!(theta.len(), m.len(), "optimiser built for another network");
+            for (((p, &g), m), v) in theta
+                .iter_mut()
+                .zip(grad)
+                .zip(m.iter_mut())
+                .zip(v.iter_mut())
+            {
+                let g = if decay { g + wd * *p } else { g };
+                *m += b1c * (g - *m);
+                *v = b2 * *v + b2c * g * g;
+                let denom = v.sqrt() / bc2_sqrt + eps;
+                *p -= step_size * (*m / denom);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Linear;
+    use crate::testutil::rng;
+
+    /// A one-parameter "network" whose gradient is set by hand.
+    struct Scalar {
+        value: Vec<f64>,
+        grad: Vec<f64>,
+    }
+
+    impl Parameters<f64> for Scalar {
+        fn num_tensors(&self) -> usize {
+            1
+        }
+        fn tensor_name(&self, _: usize) -> String {
+            "x".into()
+        }
+        fn tensor_shape(&self, _: usize) -> Vec<usize> {
+            vec![1]
+        }
+        fn tensor(&self, _: usize) -> &[f64] {
+            &self.value
+        }
+        fn tensor_mut(&mut self, _: usize) -> (&mut [f64], &[f64]) {
+            (&mut self.value, &self.grad)
+        }
+    }
+
+    #[test]
+    fn two_steps_match_the_hand_computed_pytorch_update() {
+        // θ₀ = 1, gradients 0.5 then −0.25, lr 0.1, β = (0.9, 0.999), ε = 1e-8, wd 0.1.
+        // Step 1: g = 0.5 + 0.1·1 = 0.6; m = 0.06; v = 0.001·0.36 = 3.6e-4;
+        //   step size = 0.1/(1−0.9) = 1; denom = √3.6e-4/√0.001 + 1e-8 = 0.6 + 1e-8;
+        //   θ₁ = 1 − 0.06/0.60000001 = 0.900000001666666...
+        // Step 2: g = −0.25 + 0.1·θ₁ = −0.1599999998333333; m = 0.9·0.06 + 0.1·g = 0.038000000016666...;
+        //   v = 0.999·3.6e-4 + 0.001·g² = 3.8523999994666...e-4;
+        //   step size = 0.1/(1−0.81) = 0.526315789473684...; √(1−0.999²) = 0.0447101778...;
+        //   θ₂ = θ₁ − step·m/(√v/0.0447101778 + 1e-8) = 0.854441367...
+        let mut x = Scalar {
+            value: vec![1.0],
+            grad: vec![0.5],
+        };
+        let config = AdamConfig {
+            lr: 0.1,
+            weight_decay: 0.1,
+            ..AdamConfig::default()
+        };
+        let mut adam = Adam::new(&x, config);
+        adam.step(&mut x);
+        assert!(
+            (x.value[0] - 0.900_000_001_666_666_7).abs() < 1e-15,
+            "{}",
+            x.value[0]
+        );
+        assert!((adam.first_moments()[0][0] - 0.06).abs() < 1e-16);
+        assert!((adam.second_moments()[0][0] - 3.6e-4).abs() < 1e-18);
+        x.grad[0] = -0.25;
+        adam.step(&mut x);
+        let g: f64 = -0.25 + 0.1 * 0.900_000_001_666_666_7;
+        let m = 0.9 * 0.06 + 0.1 * g;
+        let v = 0.999 * 3.6e-4 + 0.001 * g * g;
+        let expected = 0.900_000_001_666_666_7
+            - (0.1 / 0.19) * m / (v.sqrt() / (1.0f64 - 0.998001).sqrt() + 1e-8);
+        assert!((adam.first_moments()[0][0] - 0.038_000_000_016_666_67).abs() < 1e-15);
+        assert!((adam.second_moments()[0][0] - 3.852_399_999_466_666_7e-4).abs() < 1e-16);
+        assert!(
+            (x.value[0] - expected).abs() < 1e-14,
+            "{} vs {expected}",
+            x.value[0]
+        );
+        assert!(
+            (x.value[0] - EXPECTED_THETA2).abs() < 1e-12,
+            "{}",
+            x.value[0]
+        );
+        assert_eq!(adam.steps(), 2);
+    }
+
+    /// θ₂ of the two-step example, evaluated once from the formulas above.
+    const EXPECTED_THETA2: f64 = 0.854_441_367_461_762_5;
+
+    #[test]
+    fn zero_gradient_without_decay_leaves_parameters_unchanged() {
+        let mut layer = Linear::<f32>::new(&[3], 2, &mut rng(0));
+        let before = layer.weight().to_vec();
+        let mut adam = Adam::new(&layer, AdamConfig::default());
+        adam.step(&mut layer);
+        assert_eq!(layer.weight(), &before[..]);
+    }
+}

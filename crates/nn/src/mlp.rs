@@ -1,0 +1,569 @@
+//! Multilayer perceptrons: a chain of [`Linear`] layers and activations with
+//! owned buffers, so a training step allocates nothing once warmed up.
+
+use rand::Rng;
+
+use crate::{Activation, Float, Linear, Matrix, Parameters};
+
+/// Why an [`MlpBuilder`] does not describe a network.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ArchitectureError {
+    /// The network has no layer.
+    #[error("a network needs at least one layer")]
+    NoLayers,
+    /// The first layer has no input block.
+    #[error("the first layer needs at least one input")]
+    NoInput,
+    /// An input block was declared after the last layer.
+    #[error("input block {0} is declared after the last layer")]
+    TrailingInput(usize),
+    /// A width is zero.
+    #[error("widths must be positive")]
+    ZeroWidth,
+    /// An activation is unusable (a scaled tanh with zero or non-finite scale).
+    #[error("layer {0} has an invalid activation")]
+    InvalidActivation(usize),
+}
+
+/// The shape of an [`Mlp`]: its external input blocks, each entering some
+/// layer, and its layers' widths and activations.
+///
+/// ```
+/// use nn::{Activation, MlpBuilder};
+/// // DDPG's critic: (s,400) ReLU (400+a,300) ReLU (300,1).
+/// let critic = MlpBuilder::new()
+///     .input(11)
+///     .layer(400, Activation::Relu)
+///     .input(3)
+///     .layer(300, Activation::Relu)
+///     .layer(1, Activation::Identity);
+/// # let _ = critic;
+/// ```
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct MlpBuilder {
+    /// `(width, layer it enters, needs a gradient)` for every external
+    /// input, in forward-argument order.
+    inputs: Vec<(usize, usize, bool)>,
+    layers: Vec<(usize, Activation)>,
+}
+
+impl MlpBuilder {
+    /// An empty architecture.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The paper's default `(in,400) ReLU (400,300) ReLU (300,out)` followed
+    /// by `head`, on input blocks of the given widths (e.g. `[state, action]`).
+    pub fn paper_default(inputs: &[usize], out: usize, head: Activation) -> Self {
+        inputs
+            .iter()
+            .fold(Self::new(), |b, &w| b.input(w))
+            .layer(400, Activation::Relu)
+            .layer(300, Activation::Relu)
+            .layer(out, head)
+    }
+
+    /// Adds an external input block of `width` columns that enters the next
+    /// layer added (alongside the previous layer's output, if any);
+    /// [`Mlp::backward`] returns its gradient.
+    pub fn input(mut self, width: usize) -> Self {
+        self.inputs.push((width, self.layers.len(), true));
+        self
+    }
+
+    /// Like [`MlpBuilder::input`], for an input whose gradient is never
+    /// needed (e.g. the state, or a detached sample): backward skips it and
+    /// returns an empty matrix in its place.
+    pub fn input_no_grad(mut self, width: usize) -> Self {
+        self.inputs.push((width, self.layers.len(), false));
+        self
+    }
+
+    /// Adds a layer of `width` units followed by `activation`.
+    pub fn layer(mut self, width: usize, activation: Activation) -> Self {
+        self.layers.push((width, activation));
+        self
+    }
+
+    /// Widths of the external input blocks, in forward-argument order.
+    pub fn input_widths(&self) -> Vec<usize> {
+        self.inputs.iter().map(|&(w, _, _)| w).collect()
+    }
+
+    /// Width of the network's output.
+    pub fn output_width(&self) -> usize {
+        self.layers.last().map_or(0, |&(w, _)| w)
+    }
+
+    /// Checks the architecture without building it.
+    pub fn validate(&self) -> Result<(), ArchitectureError> {
+        if self.layers.is_empty() {
+            return Err(ArchitectureError::NoLayers);
+        }
+        if !self.inputs.iter().any(|&(_, l, _)| l == 0) {
+            return Err(ArchitectureError::NoInput);
+        }
+        if let Some(i) = self
+            .inputs
+            .iter()
+            .position(|&(_, l, _)| l >= self.layers.len())
+        {
+            return Err(ArchitectureError::TrailingInput(i));
+        }
+        if self.inputs.iter().any(|&(w, _, _)| w == 0) || self.layers.iter().any(|&(w, _)| w == 0) {
+            return Err(ArchitectureError::ZeroWidth);
+        }
+        if let Some(l) = self.layers.iter().position(|&(_, a)| !a.is_valid()) {
+            return Err(ArchitectureError::InvalidActivation(l));
+        }
+        Ok(())
+    }
+
+    /// Builds the network with PyTorch-default initialisation drawn from
+    /// `rng`, layer by layer.
+    pub fn build<T: Float, R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+    ) -> Result<Mlp<T>, ArchitectureError> {
+        self.validate()?;
+        let mut layers = Vec::with_capacity(self.layers.len());
+        let mut layer_inputs = vec![Vec::new(); self.layers.len()];
+        for (i, &(_, l, _)) in self.inputs.iter().enumerate() {
+            layer_inputs[l].push(i);
+        }
+        for (l, &(width, _)) in self.layers.iter().enumerate() {
+            let mut blocks = Vec::new();
+            if l > 0 {
+                blocks.push(self.layers[l - 1].0);
+            }
+            let external: usize = layer_inputs[l].iter().map(|&i| self.inputs[i].0).sum();
+            if external > 0 {
+                blocks.push(external);
+            }
+            layers.push(Linear::new(&blocks, width, rng));
+        }
+        let n = self.layers.len();
+        Ok(Mlp {
+            layers,
+            activations: self.layers.iter().map(|&(_, a)| a).collect(),
+            input_widths: self.input_widths(),
+            input_requires_grad: self.inputs.iter().map(|&(_, _, g)| g).collect(),
+            layer_inputs,
+            layer_input_cache: vec![Matrix::zeros(0, 0); n],
+            layer_input_grad: Matrix::zeros(0, 0),
+            outputs: vec![Matrix::zeros(0, 0); n],
+            grad_outputs: vec![Matrix::zeros(0, 0); n],
+            input_grads: vec![Matrix::zeros(0, 0); self.inputs.len()],
+        })
+    }
+}
+
+/// A multilayer perceptron over a mini-batch, with a forward/backward pair
+/// that keeps what backward needs and reuses its buffers across calls.
+///
+/// External inputs may enter any layer (DDPG's critic takes the action at its
+/// second layer). A layer multiplies the previous layer's output and its
+/// external inputs as separate weight-column blocks, so hidden activations
+/// are never copied; the narrow external inputs of one layer (`[s, a]`) are
+/// gathered side by side in an owned buffer, which costs a few kB and lets
+/// one matrix product serve them all. `backward` overwrites the parameter
+/// gradients (there is no accumulation and no `zero_grad`) and returns the
+/// gradients of the inputs, e.g. `∂Q/∂a` for DPG.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp<T = f32> {
+    layers: Vec<Linear<T>>,
+    activations: Vec<Activation>,
+    input_widths: Vec<usize>,
+    input_requires_grad: Vec<bool>,
+    /// For each layer, the external inputs entering it, after the previous layer's output.
+    layer_inputs: Vec<Vec<usize>>,
+    /// For each layer, its external inputs side by side (empty if it has none).
+    layer_input_cache: Vec<Matrix<T>>,
+    layer_input_grad: Matrix<T>,
+    outputs: Vec<Matrix<T>>,
+    grad_outputs: Vec<Matrix<T>>,
+    input_grads: Vec<Matrix<T>>,
+}
+
+impl<T: Float> Mlp<T> {
+    /// The layers, input first.
+    pub fn layers(&self) -> &[Linear<T>] {
+        &self.layers
+    }
+
+    /// The layers, mutably.
+    pub fn layers_mut(&mut self) -> &mut [Linear<T>] {
+        &mut self.layers
+    }
+
+    /// The activation after each layer.
+    pub fn activations(&self) -> &[Activation] {
+        &self.activations
+    }
+
+    /// Widths of the external input blocks, in forward-argument order.
+    pub fn input_widths(&self) -> &[usize] {
+        &self.input_widths
+    }
+
+    /// Width of the output.
+    pub fn output_width(&self) -> usize {
+        self.layers.last().map_or(0, Linear::out_features)
+    }
+
+    /// Runs the network on a mini-batch given as its input blocks (all with
+    /// the same number of rows) and returns the output, `rows × out`.
+    ///
+    /// # Panics
+    /// If the number, widths or row counts of the inputs are wrong.
+    pub fn forward(&mut self, inputs: &[&Matrix<T>]) -> &Matrix<T> {
+        assert_eq!(
+            inputs.len(),
+            self.input_widths.len(),
+            "wrong number of inputs"
+        );
+        let rows = inputs[0].rows();
+        for (i, x) in inputs.iter().enumerate() {
+            assert_eq!(
+                x.cols(),
+                self.input_widths[i],
+                "input {i} has the wrong width"
+            );
+            assert_eq!(x.rows(), rows, "input {i} has the wrong row count");
+        }
+        for (l, ids) in self.layer_inputs.iter().enumerate() {
+            if !ids.is_empty() {
+                gather(inputs, ids, &mut self.layer_input_cache[l]);
+            }
+        }
+        for l in 0..self.layers.len() {
+            let (before, after) = self.outputs.split_at_mut(l);
+            let y = &mut after[0];
+            let layer = &self.layers[l];
+            if l > 0 {
+                layer.forward_block(0, &before[l - 1], y, false);
+            }
+            if !self.layer_inputs[l].is_empty() {
+                layer.forward_block(usize::from(l > 0), &self.layer_input_cache[l], y, l > 0);
+            }
+            layer.add_bias_and_activate(y, self.activations[l]);
+        }
+        self.output()
+    }
+
+    /// The output of the last forward pass.
+    pub fn output(&self) -> &Matrix<T> {
+        &self.outputs[self.outputs.len() - 1]
+    }
+
+    /// Back-propagates `dy = ∂L/∂output` through the last forward pass:
+    /// overwrites every parameter gradient and returns `∂L/∂input` for each
+    /// input block, in forward-argument order.
+    ///
+    /// # Panics
+    /// If `dy` does not have the shape of the last output.
+    pub fn backward(&mut self, dy: &Matrix<T>) -> &[Matrix<T>] {
+        let last = self.layers.len() - 1;
+        assert_eq!(
+            dy.shape(),
+            self.outputs[last].shape(),
+            "output gradient has the wrong shape"
+        );
+        self.grad_outputs[last].copy_from(dy);
+        for l in (0..self.layers.len()).rev() {
+            let (below, here) = self.grad_outputs.split_at_mut(l);
+            let g = &mut here[0];
+            self.activations[l].backward(self.outputs[l].as_slice(), g.as_mut_slice());
+            let layer = &mut self.layers[l];
+            layer.backward_bias(g);
+            if l > 0 {
+                layer.backward_block_params(0, &self.outputs[l - 1], g);
+                layer.backward_block_input(0, g, &mut below[l - 1]);
+            }
+            let ids = &self.layer_inputs[l];
+            if ids.is_empty() {
+                continue;
+            }
+            let k = usize::from(l > 0);
+            layer.backward_block_params(k, &self.layer_input_cache[l], g);
+            if ids.iter().any(|&i| self.input_requires_grad[i]) {
+                layer.backward_block_input(k, g, &mut self.layer_input_grad);
+                scatter(
+                    &self.layer_input_grad,
+                    ids,
+                    &self.input_widths,
+                    &self.input_requires_grad,
+                    &mut self.input_grads,
+                );
+            } else {
+                ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0));
+            }
+        }
+        &self.input_grads
+    }
+
+    /// The input gradients of the last backward pass.
+    pub fn input_grads(&self) -> &[Matrix<T>] {
+        &self.input_grads
+    }
+
+    /// Floating-point operations in the matrix products of one forward pass
+    /// over `rows` samples.
+    pub fn forward_flops(&self, rows: usize) -> f64 {
+        self.layers
+            .iter()
+            .map(|l| 2.0 * rows as f64 * l.in_features() as f64 * l.out_features() as f64)
+            .sum()
+    }
+
+    /// Floating-point operations in the matrix products of one backward pass
+    /// over `rows` samples (weight gradients, plus input gradients where needed).
+    pub fn backward_flops(&self, rows: usize) -> f64 {
+        let mut flops = self.forward_flops(rows);
+        for (l, layer) in self.layers.iter().enumerate() {
+            let per_input = 2.0 * rows as f64 * layer.out_features() as f64;
+            if l > 0 {
+                flops += per_input * layer.blocks()[0] as f64;
+            }
+            let ids = &self.layer_inputs[l];
+            if ids.iter().any(|&i| self.input_requires_grad[i]) {
+                flops +=
+                    per_input * ids.iter().map(|&i| self.input_widths[i]).sum::<usize>() as f64;
+            }
+        }
+        flops
+    }
+}
+
+/// Copies the inputs `ids` side by side into `dst`.
+fn gather<T: Float>(inputs: &[&Matrix<T>], ids: &[usize], dst: &mut Matrix<T>) {
+    let rows = inputs[ids[0]].rows();
+    let width = ids.iter().map(|&i| inputs[i].cols()).sum();
+    dst.resize(rows, width);
+    for r in 0..rows {
+        let mut off = 0;
+        let row = dst.row_mut(r);
+        for &i in ids {
+            let src = inputs[i].row(r);
+            row[off..off + src.len()].copy_from_slice(src);
+            off += src.len();
+        }
+    }
+}
+
+/// Splits the side-by-side gradient `src` into the gradients of the inputs
+/// `ids` that need one (the others are left empty).
+fn scatter<T: Float>(
+    src: &Matrix<T>,
+    ids: &[usize],
+    widths: &[usize],
+    needed: &[bool],
+    grads: &mut [Matrix<T>],
+) {
+    let mut off = 0;
+    for &i in ids {
+        let width = widths[i];
+        if needed[i] {
+            let g = &mut grads[i];
+            g.resize(src.rows(), width);
+            for r in 0..src.rows() {
+                g.row_mut(r).copy_from_slice(&src.row(r)[off..off + width]);
+            }
+        } else {
+            grads[i].resize(0, 0);
+        }
+        off += width;
+    }
+}
+
+impl<T: Float> Parameters<T> for Mlp<T> {
+    fn num_tensors(&self) -> usize {
+        2 * self.layers.len()
+    }
+
+    fn tensor_name(&self, i: usize) -> String {
+        format!("{}.{}", i / 2, self.layers[i / 2].tensor_name(i % 2))
+    }
+
+    fn tensor_shape(&self, i: usize) -> Vec<usize> {
+        self.layers[i / 2].tensor_shape(i % 2)
+    }
+
+    fn tensor(&self, i: usize) -> &[T] {
+        self.layers[i / 2].tensor(i % 2)
+    }
+
+    fn tensor_mut(&mut self, i: usize) -> (&mut [T], &[T]) {
+        self.layers[i / 2].tensor_mut(i % 2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::{assert_grad_close, random_matrix, rng};
+
+    fn weighted_sum(y: &Matrix<f64>, r: &Matrix<f64>) -> f64 {
+        y.as_slice()
+            .iter()
+            .zip(r.as_slice())
+            .map(|(a, b)| a * b)
+            .sum()
+    }
+
+    /// Checks every parameter and input gradient of `arch` against central
+    /// differences of `L = Σ r ⊙ output`.
+    fn check(arch: MlpBuilder) {
+        let mut g = rng(11);
+        let mut net: Mlp<f64> = arch.build(&mut g).unwrap();
+        let mut xs: Vec<Matrix<f64>> = arch
+            .input_widths()
+            .iter()
+            .map(|&w| random_matrix(4, w, &mut g))
+            .collect();
+        let r = random_matrix(4, arch.output_width(), &mut g);
+        let refs: Vec<&Matrix<f64>> = xs.iter().collect();
+        net.forward(&refs);
+        let dx: Vec<Matrix<f64>> = net.backward(&r).to_vec();
+        let h = 1e-6;
+        let mut probe = net.clone();
+        let eval = |net: &mut Mlp<f64>, xs: &[Matrix<f64>]| {
+            let refs: Vec<&Matrix<f64>> = xs.iter().collect();
+            weighted_sum(net.forward(&refs), &r)
+        };
+        for t in 0..net.num_tensors() {
+            for j in 0..net.tensor(t).len() {
+                probe.tensor_mut(t).0[j] += h;
+                let up = eval(&mut probe, &xs);
+                probe.tensor_mut(t).0[j] -= 2.0 * h;
+                let down = eval(&mut probe, &xs);
+                probe.tensor_mut(t).0[j] += h;
+                let analytic = net.tensor_mut(t).1[j];
+                assert_grad_close(analytic, (up - down) / (2.0 * h), &net.tensor_name(t));
+            }
+        }
+        for k in 0..xs.len() {
+            for j in 0..xs[k].as_slice().len() {
+                xs[k].as_mut_slice()[j] += h;
+                let up = eval(&mut probe, &xs);
+                xs[k].as_mut_slice()[j] -= 2.0 * h;
+                let down = eval(&mut probe, &xs);
+                xs[k].as_mut_slice()[j] += h;
+                assert_grad_close(
+                    dx[k].as_slice()[j],
+                    (up - down) / (2.0 * h),
+                    &format!("input {k}"),
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn mlp_gradients_match_finite_differences() {
+        check(
+            MlpBuilder::new()
+                .input(3)
+                .layer(6, Activation::Relu)
+                .layer(5, Activation::Tanh)
+                .layer(2, Activation::Identity),
+        );
+    }
+
+    #[test]
+    fn concatenated_input_and_scaled_tanh_head_gradients_match() {
+        check(
+            MlpBuilder::new()
+                .input(3)
+                .input(2)
+                .layer(7, Activation::Relu)
+                .layer(2, Activation::ScaledTanh(0.35)),
+        );
+    }
+
+    #[test]
+    fn ddpg_critic_with_action_at_second_layer_gradients_match() {
+        check(
+            MlpBuilder::new()
+                .input(3)
+                .layer(6, Activation::Relu)
+                .input(2)
+                .layer(5, Activation::Relu)
+                .layer(1, Activation::Identity),
+        );
+    }
+
+    #[test]
+    fn inputs_without_grad_get_empty_gradients_and_the_others_are_unchanged() {
+        let with = MlpBuilder::new()
+            .input(3)
+            .input(2)
+            .layer(4, Activation::Relu)
+            .layer(1, Activation::Identity);
+        let without = MlpBuilder::new()
+            .input_no_grad(3)
+            .input(2)
+            .layer(4, Activation::Relu)
+            .layer(1, Activation::Identity);
+        let mut a: Mlp<f64> = with.build(&mut rng(5)).unwrap();
+        let mut b: Mlp<f64> = without.build(&mut rng(5)).unwrap();
+        let mut g = rng(6);
+        let (s, act, dy) = (
+            random_matrix(3, 3, &mut g),
+            random_matrix(3, 2, &mut g),
+            random_matrix(3, 1, &mut g),
+        );
+        a.forward(&[&s, &act]);
+        b.forward(&[&s, &act]);
+        let ga = a.backward(&dy).to_vec();
+        let gb = b.backward(&dy).to_vec();
+        assert_eq!(gb[0].shape(), (0, 0));
+        assert_eq!(ga[1], gb[1]);
+        for t in 0..a.num_tensors() {
+            assert_eq!(a.tensor_mut(t).1, b.tensor_mut(t).1);
+        }
+    }
+
+    #[test]
+    fn invalid_architectures_are_rejected() {
+        let mut g = rng(0);
+        let no_layers = MlpBuilder::new().input(3).build::<f32, _>(&mut g);
+        assert_eq!(no_layers.unwrap_err(), ArchitectureError::NoLayers);
+        let trailing = MlpBuilder::new()
+            .input(3)
+            .layer(2, Activation::Relu)
+            .input(1);
+        assert_eq!(
+            trailing.validate(),
+            Err(ArchitectureError::TrailingInput(1))
+        );
+        let zero = MlpBuilder::new().input(0).layer(2, Activation::Relu);
+        assert_eq!(zero.validate(), Err(ArchitectureError::ZeroWidth));
+        let tanh0 = MlpBuilder::new()
+            .input(1)
+            .layer(2, Activation::ScaledTanh(0.0));
+        assert_eq!(
+            tanh0.validate(),
+            Err(ArchitectureError::InvalidActivation(0))
+        );
+        assert_eq!(
+            MlpBuilder::new().layer(2, Activation::Relu).validate(),
+            Err(ArchitectureError::NoInput)
+        );
+    }
+
+    #[test]
+    fn buffers_are_reused_when_the_batch_shrinks() {
+        let mut net: Mlp<f32> = MlpBuilder::paper_default(&[5, 2], 2, Activation::Tanh)
+            .build(&mut rng(2))
+            .unwrap();
+        let big = Matrix::zeros(64, 5);
+        let big_a = Matrix::zeros(64, 2);
+        net.forward(&[&big, &big_a]);
+        let ptr = net.output().as_slice().as_ptr();
+        let small = Matrix::zeros(8, 5);
+        let small_a = Matrix::zeros(8, 2);
+        assert_eq!(net.forward(&[&small, &small_a]).rows(), 8);
+        assert_eq!(net.output().as_slice().as_ptr(), ptr);
+    }
+}
