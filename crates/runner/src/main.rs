@@ -26,6 +26,16 @@ enum Command {
     /// Throughput figures, printed as a table.
     #[command(subcommand)]
     Bench(bench_cmd::BenchCommand),
+    /// The tabular experiments: KBRL, BCQL and Q-learning on the Figure 3 MDP,
+    /// and BCQL against the batch-constrained optimum (Theorem 4) on random MDPs.
+    Toy {
+        /// Discount factor γ, in [0, 1).
+        #[arg(long, default_value_t = 0.99)]
+        gamma: f64,
+        /// Seed of the random MDPs and batches.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -36,6 +46,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Env(cmd) => env_cmd::run(cmd),
         Command::Bench(cmd) => bench_cmd::run(cmd),
+        Command::Toy { gamma, seed } => agents::tabular::toy_report(gamma, seed)
+            .map(|report| print!("{report}"))
+            .map_err(|e| error::CliError::BadInput(format!("toy: {e}"))),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

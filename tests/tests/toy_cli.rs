@@ -1,0 +1,34 @@
+//! `batchrl toy` as a user runs it.
+
+use e2e::batchrl;
+
+#[test]
+fn toy_prints_the_closed_forms_and_theorem_4() {
+    let o = batchrl(&["toy", "--gamma", "0.9"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = String::from_utf8(o.stdout).unwrap();
+    // 1/(1−γ²) and γ/(1−γ²) at γ = 0.9.
+    assert!(
+        report.contains("5.263158") && report.contains("4.736842"),
+        "{report}"
+    );
+    let kbrl = report
+        .lines()
+        .find(|l| l.starts_with("KBRL Gaussian τ = 1"))
+        .unwrap();
+    assert!(kbrl.contains("a1,a1"), "KBRL's degenerate policy: {kbrl}");
+    let bcql = report
+        .lines()
+        .find(|l| l.starts_with("BCQL (Q0 = 0)") && l.contains("e-"))
+        .unwrap();
+    assert!(bcql.contains("0/100"), "BCQL stays in the batch: {bcql}");
+    assert_eq!(
+        batchrl(&["toy", "--gamma", "0.9"]).stdout,
+        report.as_bytes(),
+        "deterministic"
+    );
+
+    let o = batchrl(&["toy", "--gamma", "1.0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("γ"));
+}
