@@ -1,8 +1,23 @@
-//! `agents`: the `Agent` trait and one file per algorithm of the paper: BCQ,
-//! DDPG, discretised DQN, BC, VAE-BC, uncertainty ensembles, and the tabular
-//! BCQL, batch Q-learning and KBRL. (Issue 4 fills it in.)
+//! `agents`: the [`Agent`] trait and one file per algorithm of the paper:
+//! BCQ, DDPG, discretised DQN, BC, VAE-BC, uncertainty ensembles, and the
+//! tabular BCQL, batch Q-learning and KBRL. Every agent has a typed `Config`
+//! whose defaults are SPEC.md §3's values, and is deterministic given its seed.
 //!
 //! [`tabular`] holds the tabular part: BCQL (Algorithm 1), plain batch
 //! Q-learning and KBRL on finite MDPs, and the report of `batchrl toy`.
 
+mod agent;
+mod bcq;
+pub mod bench;
+mod ddpg;
+mod nets;
+mod registry;
 pub mod tabular;
+#[cfg(test)]
+mod testutil;
+
+pub use agent::{Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, Transitions};
+pub use bcq::{Bcq, BcqConfig};
+pub use ddpg::{Ddpg, DdpgConfig};
+pub use nets::HIDDEN;
+pub use registry::{AGENT_NAMES, make_default};

@@ -174,22 +174,27 @@ fn linear_cases(rows: usize, width: usize, opts: &BenchOptions, out: &mut Vec<Be
     });
 }
 
-/// Measures the sgemm peak and the BCQ network shapes.
-pub fn run(opts: &BenchOptions) -> BenchReport {
-    let n = opts.peak_size;
+/// This machine's single-core sgemm peak: a square `n × n × n` product
+/// through the same GEMM backend as the networks, timed for about `budget`.
+pub fn sgemm_peak(n: usize, budget: Duration) -> BenchCase {
     let a = filled(n, n);
     let b = filled(n, n);
     let mut c = Matrix::zeros(n, n);
-    let seconds = time(opts.time_per_case, || {
+    let seconds = time(budget, || {
         let av = View::new(a.as_slice(), 0, n, n, n, 1);
         let bv = View::new(b.as_slice(), 0, n, n, n, 1);
         matmul(ViewMut::new(c.as_mut_slice(), 0, n, n, n, 1), av, bv, false);
     });
-    let peak = BenchCase {
+    BenchCase {
         name: format!("sgemm {n}×{n}×{n} (peak)"),
         flops: 2.0 * (n as f64).powi(3),
         seconds,
-    };
+    }
+}
+
+/// Measures the sgemm peak and the BCQ network shapes.
+pub fn run(opts: &BenchOptions) -> BenchReport {
+    let peak = sgemm_peak(opts.peak_size, opts.time_per_case);
     let (s, a_dim) = (opts.state_dim, opts.action_dim);
     let j = 2 * a_dim;
     let trunk = |second: usize| {

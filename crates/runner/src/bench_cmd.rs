@@ -20,6 +20,16 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// Training iterations/s of each agent at Hopper (11, 3) and HalfCheetah
+    /// (17, 6) sizes, single-threaded, with GFLOP/s against the sgemm peak.
+    Agent {
+        /// Seconds of timing per agent and size.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Only these agents (comma-separated); all by default.
+        #[arg(long, value_delimiter = ',')]
+        agents: Vec<String>,
+    },
     /// GFLOP/s of the networks that dominate BCQ (forward and backward), next to
     /// this machine's single-core sgemm peak measured in the same run.
     Nn {
@@ -37,6 +47,26 @@ pub enum BenchCommand {
 
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
     match cmd {
+        BenchCommand::Agent { seconds, agents } => {
+            if !(seconds > 0.0 && seconds.is_finite()) {
+                return Err(CliError::BadInput(
+                    "bench agent: --seconds must be positive".into(),
+                ));
+            }
+            let names: Vec<&str> = if agents.is_empty() {
+                agents::AGENT_NAMES.to_vec()
+            } else {
+                agents.iter().map(String::as_str).collect()
+            };
+            let report = agents::bench::run(
+                &names,
+                std::time::Duration::from_secs_f64(seconds),
+                agents::make_default,
+            )
+            .map_err(|e| CliError::BadInput(format!("bench agent: {e}")))?;
+            print!("{report}");
+            Ok(())
+        }
         BenchCommand::Nn {
             seconds,
             state_dim,

@@ -1,0 +1,355 @@
+//! The [`Agent`] trait the rest of batchrl drives, and what it exchanges:
+//! mini-batches drawn by a [`Sampler`], losses, checkpoints.
+
+use nn::{Checkpoint, CheckpointError, Matrix};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The random generator of every agent: seeded, version-stable, and its
+/// position can be saved and restored exactly.
+pub type AgentRng = ChaCha8Rng;
+
+/// One mini-batch of transitions, one row per transition, as `f32` matrices.
+#[derive(Clone, Debug, Default)]
+pub struct MiniBatch {
+    /// States s, `n × state_dim`.
+    pub state: Matrix<f32>,
+    /// Actions a, `n × action_dim`.
+    pub action: Matrix<f32>,
+    /// Rewards r, `n × 1`.
+    pub reward: Matrix<f32>,
+    /// Next states s', `n × state_dim`.
+    pub next_state: Matrix<f32>,
+    /// 0 for a true terminal (the bootstrap is cut), else 1; `n × 1`.
+    pub not_done: Matrix<f32>,
+}
+
+impl MiniBatch {
+    /// Resizes every matrix for `n` transitions of the given dimensions.
+    pub fn resize(&mut self, n: usize, state_dim: usize, action_dim: usize) {
+        self.state.resize(n, state_dim);
+        self.action.resize(n, action_dim);
+        self.reward.resize(n, 1);
+        self.next_state.resize(n, state_dim);
+        self.not_done.resize(n, 1);
+    }
+
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.state.rows()
+    }
+
+    /// Whether the batch holds no transition.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// A source of uniformly sampled mini-batches (a replay buffer).
+pub trait Sampler {
+    /// Length of a state.
+    fn state_dim(&self) -> usize;
+    /// Length of an action.
+    fn action_dim(&self) -> usize;
+    /// Number of transitions that can be drawn.
+    fn len(&self) -> usize;
+    /// Whether there is no transition to draw.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Fills `batch` with `n` transitions drawn uniformly with replacement,
+    /// using `rng` (the agent's generator, so that training is reproducible).
+    fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch);
+}
+
+/// Transitions held in memory, row-major: the simplest [`Sampler`].
+#[derive(Clone, Debug, Default)]
+pub struct Transitions {
+    state_dim: usize,
+    action_dim: usize,
+    state: Vec<f32>,
+    action: Vec<f32>,
+    reward: Vec<f32>,
+    next_state: Vec<f32>,
+    not_done: Vec<f32>,
+}
+
+impl Transitions {
+    /// No transitions yet, of the given dimensions.
+    pub fn new(state_dim: usize, action_dim: usize) -> Self {
+        Transitions {
+            state_dim,
+            action_dim,
+            ..Default::default()
+        }
+    }
+
+    /// Appends one transition.
+    ///
+    /// # Panics
+    /// If a slice has the wrong length.
+    pub fn push(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], not_done: bool) {
+        assert_eq!(s.len(), self.state_dim, "state of wrong length");
+        assert_eq!(a.len(), self.action_dim, "action of wrong length");
+        assert_eq!(s2.len(), self.state_dim, "next state of wrong length");
+        self.state.extend_from_slice(s);
+        self.action.extend_from_slice(a);
+        self.reward.push(r);
+        self.next_state.extend_from_slice(s2);
+        self.not_done.push(if not_done { 1.0 } else { 0.0 });
+    }
+
+    /// Copies the transitions at `indices` into `batch`.
+    pub fn gather(&self, indices: impl ExactSizeIterator<Item = usize>, batch: &mut MiniBatch) {
+        batch.resize(indices.len(), self.state_dim, self.action_dim);
+        for (row, i) in indices.enumerate() {
+            self.copy_into(i, row, batch);
+        }
+    }
+
+    fn copy_into(&self, i: usize, row: usize, batch: &mut MiniBatch) {
+        let (sd, ad) = (self.state_dim, self.action_dim);
+        batch
+            .state
+            .row_mut(row)
+            .copy_from_slice(&self.state[i * sd..(i + 1) * sd]);
+        batch
+            .action
+            .row_mut(row)
+            .copy_from_slice(&self.action[i * ad..(i + 1) * ad]);
+        batch.reward.row_mut(row)[0] = self.reward[i];
+        batch
+            .next_state
+            .row_mut(row)
+            .copy_from_slice(&self.next_state[i * sd..(i + 1) * sd]);
+        batch.not_done.row_mut(row)[0] = self.not_done[i];
+    }
+}
+
+impl Sampler for Transitions {
+    fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    fn len(&self) -> usize {
+        self.reward.len()
+    }
+
+    fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch) {
+        assert!(!self.is_empty(), "cannot sample from an empty batch");
+        let len = self.len();
+        batch.resize(n, self.state_dim, self.action_dim);
+        for row in 0..n {
+            // As the authors' ReplayBuffer: indices uniform in [0, size), with replacement.
+            self.copy_into(rng.random_range(0..len), row, batch);
+        }
+    }
+}
+
+/// The losses of one training iteration, by name (`critic`, `actor`, `vae`, ...).
+pub type Losses = [(&'static str, f64)];
+
+/// Errors of building or restoring an agent.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    /// A configuration value is impossible.
+    #[error("{agent}: {key} = {value}: {reason}")]
+    Config {
+        /// The agent.
+        agent: &'static str,
+        /// The setting.
+        key: &'static str,
+        /// Its value, as given.
+        value: String,
+        /// What it must be.
+        reason: &'static str,
+    },
+    /// A network could not be built.
+    #[error("{agent}: {source}")]
+    Architecture {
+        /// The agent.
+        agent: &'static str,
+        /// Why.
+        source: nn::ArchitectureError,
+    },
+    /// A checkpoint could not be read or does not fit this agent.
+    #[error("checkpoint: {0}")]
+    Checkpoint(#[from] CheckpointError),
+    /// No agent has this name.
+    #[error("unknown agent '{name}' (known: {known})")]
+    Unknown {
+        /// The name asked for.
+        name: String,
+        /// The known names.
+        known: String,
+    },
+    /// A checkpoint of another agent or configuration.
+    #[error("checkpoint: {0}")]
+    Mismatch(String),
+}
+
+/// Checks `ok` or returns a [`AgentError::Config`].
+pub(crate) fn require(
+    ok: bool,
+    agent: &'static str,
+    key: &'static str,
+    value: impl std::fmt::Display,
+    reason: &'static str,
+) -> Result<(), AgentError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(AgentError::Config {
+            agent,
+            key,
+            value: value.to_string(),
+            reason,
+        })
+    }
+}
+
+/// The dimensions of the task an agent acts in.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Dims {
+    /// Length of a state.
+    pub state_dim: usize,
+    /// Length of an action.
+    pub action_dim: usize,
+    /// Bound of every action dimension: actions lie in `[−max_action, max_action]`.
+    pub max_action: f64,
+}
+
+/// An offline (or behavioural) learner, as the rest of batchrl drives it.
+///
+/// Everything an agent does is determined by its configuration and seed:
+/// the same calls give bit-identical losses, actions and values, and
+/// [`Agent::checkpoint`] → [`Agent::restore`] continues exactly.
+pub trait Agent: Send {
+    /// The agent's name, e.g. `BCQ`.
+    fn name(&self) -> &'static str;
+
+    /// Training iterations done so far.
+    fn iterations(&self) -> u64;
+
+    /// One training iteration on mini-batches drawn from `sampler`; returns its losses.
+    fn train(&mut self, sampler: &dyn Sampler) -> &Losses;
+
+    /// Actions for a batch of observations (`n × state_dim`), without
+    /// exploration noise, `n × action_dim`. Agents that sample to act draw
+    /// from a generator of their own, separate from training's.
+    fn act(&mut self, obs: &Matrix<f32>) -> &Matrix<f32>;
+
+    /// The agent's value estimate Q(s, a) per row (`n × 1`), or `None` for
+    /// agents without a critic.
+    fn value(&mut self, state: &Matrix<f32>, action: &Matrix<f32>) -> Option<&Matrix<f32>>;
+
+    /// Floating-point operations of the matrix products in one training iteration.
+    fn flops_per_iteration(&self) -> f64;
+
+    /// Every parameter, optimiser state and generator position.
+    fn checkpoint(&self) -> Checkpoint;
+
+    /// Restores a [`Agent::checkpoint`] of the same agent and configuration.
+    ///
+    /// # Errors
+    /// If the checkpoint is of another agent or configuration, or incomplete.
+    fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), AgentError>;
+
+    /// The fully resolved configuration, for the run log.
+    fn config(&self) -> serde_json::Value;
+}
+
+/// The generators of an agent: one for initialisation, one for training, one
+/// for acting; three streams of one seed.
+pub(crate) fn rngs(seed: u64) -> (AgentRng, AgentRng, AgentRng) {
+    let stream = |k| {
+        let mut rng = AgentRng::seed_from_u64(seed);
+        rng.set_stream(k);
+        rng
+    };
+    (stream(0), stream(1), stream(2))
+}
+
+/// Stores a generator's position in checkpoint metadata under `key`.
+pub(crate) fn save_rng(ckpt: &mut Checkpoint, key: &str, rng: &AgentRng) {
+    let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+    ckpt.set_metadata(
+        key,
+        format!("{seed}:{}:{}", rng.get_stream(), rng.get_word_pos()),
+    );
+}
+
+/// Restores a generator saved by [`save_rng`].
+pub(crate) fn load_rng(ckpt: &Checkpoint, key: &str) -> Result<AgentRng, AgentError> {
+    let bad = || AgentError::Mismatch(format!("generator state '{key}' missing or malformed"));
+    let text = ckpt.metadata(key).ok_or_else(bad)?;
+    let mut parts = text.split(':');
+    let (seed_hex, stream, pos) = (
+        parts.next().ok_or_else(bad)?,
+        parts.next().ok_or_else(bad)?,
+        parts.next().ok_or_else(bad)?,
+    );
+    if seed_hex.len() != 64 || parts.next().is_some() {
+        return Err(bad());
+    }
+    let mut seed = [0u8; 32];
+    for (i, b) in seed.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&seed_hex[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+    }
+    let mut rng = AgentRng::from_seed(seed);
+    rng.set_stream(stream.parse().map_err(|_| bad())?);
+    rng.set_word_pos(pos.parse().map_err(|_| bad())?);
+    Ok(rng)
+}
+
+/// The configuration a checkpoint must match to be restored: everything but
+/// the seed (which only chose the initial state the checkpoint replaces).
+fn restorable_config(agent: &dyn Agent) -> String {
+    let mut config = agent.config();
+    if let Some(map) = config.as_object_mut() {
+        map.remove("seed");
+    }
+    config.to_string()
+}
+
+/// Writes the common header of every agent's checkpoint.
+pub(crate) fn save_header(ckpt: &mut Checkpoint, agent: &dyn Agent) {
+    ckpt.set_metadata("agent", agent.name());
+    ckpt.set_metadata("iterations", agent.iterations().to_string());
+    ckpt.set_metadata("config", restorable_config(agent));
+}
+
+/// Checks the header written by [`save_header`] and returns the iteration count.
+pub(crate) fn check_header(ckpt: &Checkpoint, agent: &dyn Agent) -> Result<u64, AgentError> {
+    let name = ckpt.metadata("agent").unwrap_or("(none)");
+    if name != agent.name() {
+        return Err(AgentError::Mismatch(format!(
+            "a checkpoint of agent '{name}' cannot restore a {}",
+            agent.name()
+        )));
+    }
+    if ckpt.metadata("config") != Some(restorable_config(agent).as_str()) {
+        return Err(AgentError::Mismatch(format!(
+            "the checkpoint's configuration differs from this {}'s",
+            agent.name()
+        )));
+    }
+    ckpt.metadata("iterations")
+        .and_then(|i| i.parse().ok())
+        .ok_or_else(|| AgentError::Mismatch("iteration count missing".into()))
+}
+
+/// `out[i·n + k] = x[i]` for k < n: each row repeated `n` times in place
+/// (PyTorch's `repeat_interleave(x, n, 0)`).
+pub(crate) fn repeat_rows(x: &Matrix<f32>, n: usize, out: &mut Matrix<f32>) {
+    out.resize(x.rows() * n, x.cols());
+    for i in 0..x.rows() {
+        for k in 0..n {
+            out.row_mut(i * n + k).copy_from_slice(x.row(i));
+        }
+    }
+}
