@@ -499,7 +499,10 @@ mod tests {
     use rand::{RngExt, SeedableRng};
 
     fn small() -> BcqConfig {
-        BcqConfig { vae_hidden: 64, ..BcqConfig::default() }
+        BcqConfig {
+            vae_hidden: 64,
+            ..BcqConfig::default()
+        }
     }
 
     fn column(values: &[f32]) -> Matrix<f32> {
@@ -517,21 +520,67 @@ mod tests {
         // the max is 4.25, y = 1 + 0.9·4.25 = 4.825.
         // Transition 1, not done: 0.75·2 + 0.25·2 = 2 and 0.75·(−1) + 0.25·0 = −0.75;
         // y = 0.5 + 0.9·2 = 2.3. Terminal: y = r = 0.5.
-        soft_clipped_double_q_target(&q1, &q2, &reward, &column(&[1.0, 1.0]), (2, 0.75, 0.9), &mut y);
-        assert!((y.get(0, 0) - 4.825).abs() < 1e-5 && (y.get(1, 0) - 2.3).abs() < 1e-5, "{y:?}");
-        soft_clipped_double_q_target(&q1, &q2, &reward, &column(&[1.0, 0.0]), (2, 0.75, 0.9), &mut y);
-        assert!((y.get(1, 0) - 0.5).abs() < 1e-6, "not_done masks the bootstrap");
+        soft_clipped_double_q_target(
+            &q1,
+            &q2,
+            &reward,
+            &column(&[1.0, 1.0]),
+            (2, 0.75, 0.9),
+            &mut y,
+        );
+        assert!(
+            (y.get(0, 0) - 4.825).abs() < 1e-5 && (y.get(1, 0) - 2.3).abs() < 1e-5,
+            "{y:?}"
+        );
+        soft_clipped_double_q_target(
+            &q1,
+            &q2,
+            &reward,
+            &column(&[1.0, 0.0]),
+            (2, 0.75, 0.9),
+            &mut y,
+        );
+        assert!(
+            (y.get(1, 0) - 0.5).abs() < 1e-6,
+            "not_done masks the bootstrap"
+        );
         // λ = 1 is the clipped double-Q minimum, λ = 0 the maximum.
-        soft_clipped_double_q_target(&q1, &q2, &reward, &column(&[1.0, 1.0]), (2, 1.0, 1.0), &mut y);
-        assert!((y.get(0, 0) - 5.0).abs() < 1e-6, "max_k min_j = max(1, 4) = 4, y = 1 + 4");
-        soft_clipped_double_q_target(&q1, &q2, &reward, &column(&[1.0, 1.0]), (2, 0.0, 1.0), &mut y);
-        assert!((y.get(0, 0) - 6.0).abs() < 1e-6, "max_k max_j = 5, y = 1 + 5");
+        soft_clipped_double_q_target(
+            &q1,
+            &q2,
+            &reward,
+            &column(&[1.0, 1.0]),
+            (2, 1.0, 1.0),
+            &mut y,
+        );
+        assert!(
+            (y.get(0, 0) - 5.0).abs() < 1e-6,
+            "max_k min_j = max(1, 4) = 4, y = 1 + 4"
+        );
+        soft_clipped_double_q_target(
+            &q1,
+            &q2,
+            &reward,
+            &column(&[1.0, 1.0]),
+            (2, 0.0, 1.0),
+            &mut y,
+        );
+        assert!(
+            (y.get(0, 0) - 6.0).abs() < 1e-6,
+            "max_k max_j = 5, y = 1 + 5"
+        );
     }
 
     #[test]
     fn perturbation_stays_within_phi_max_action() {
-        let dims = Dims { max_action: 2.0, ..DIMS };
-        let config = BcqConfig { phi: 0.05, ..small() };
+        let dims = Dims {
+            max_action: 2.0,
+            ..DIMS
+        };
+        let config = BcqConfig {
+            phi: 0.05,
+            ..small()
+        };
         let mut bcq = Bcq::new(config, dims, 0).unwrap();
         let data = crate::bench::random_transitions(dims, 500, 1);
         for _ in 0..30 {
@@ -543,7 +592,11 @@ mod tests {
         let p = bcq.perturb_actions(&s, &a).clone();
         let mut moved = 0.0_f32;
         for (x, y) in a.as_slice().iter().zip(p.as_slice()) {
-            assert!((y - x).abs() <= 0.05 * 2.0 + 1e-6, "ξ = {} exceeds Φ·max_action", y - x);
+            assert!(
+                (y - x).abs() <= 0.05 * 2.0 + 1e-6,
+                "ξ = {} exceeds Φ·max_action",
+                y - x
+            );
             assert!(y.abs() <= 2.0);
             moved = moved.max((y - x).abs());
         }
@@ -557,8 +610,13 @@ mod tests {
         let mut rng = AgentRng::seed_from_u64(5);
         let mut data = Transitions::new(DIMS.state_dim, DIMS.action_dim);
         for _ in 0..1000 {
-            let s: Vec<f32> = (0..DIMS.state_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let a: Vec<f32> = vec![0.5 + rng.random_range(-0.02..0.02), -0.3 + rng.random_range(-0.02..0.02)];
+            let s: Vec<f32> = (0..DIMS.state_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let a: Vec<f32> = vec![
+                0.5 + rng.random_range(-0.02..0.02),
+                -0.3 + rng.random_range(-0.02..0.02),
+            ];
             data.push(&s, &a, 0.0, &s, true);
         }
         let mut bcq = Bcq::new(small(), DIMS, 0).unwrap();
@@ -570,7 +628,10 @@ mod tests {
         let sampled = bcq.vae_mut().decode(&s, &mut act_rng);
         for r in 0..sampled.rows() {
             let (x, y) = (sampled.get(r, 0), sampled.get(r, 1));
-            assert!((x - 0.5).abs() < 0.15 && (y + 0.3).abs() < 0.15, "sample ({x}, {y}) far from the batch");
+            assert!(
+                (x - 0.5).abs() < 0.15 && (y + 0.3).abs() < 0.15,
+                "sample ({x}, {y}) far from the batch"
+            );
         }
     }
 
@@ -583,31 +644,90 @@ mod tests {
         testutil::losses(&mut a, &data, 5);
         a.act(&obs);
         testutil::losses(&mut b, &data, 5);
-        assert_eq!(testutil::losses(&mut a, &data, 5), testutil::losses(&mut b, &data, 5));
+        assert_eq!(
+            testutil::losses(&mut a, &data, 5),
+            testutil::losses(&mut b, &data, 5)
+        );
     }
 
     #[test]
     fn deterministic_and_resumable() {
         let other = crate::Ddpg::new(crate::DdpgConfig::default(), DIMS, 0).unwrap();
-        testutil::check_determinism_and_checkpoints(|seed| Box::new(Bcq::new(small(), DIMS, seed).unwrap()), &other);
+        testutil::check_determinism_and_checkpoints(
+            |seed| Box::new(Bcq::new(small(), DIMS, seed).unwrap()),
+            &other,
+        );
         // A checkpoint of another configuration is refused too.
         let bcq = Bcq::new(small(), DIMS, 0).unwrap();
-        let mut wider = Bcq::new(BcqConfig { phi: 0.1, ..small() }, DIMS, 0).unwrap();
+        let mut wider = Bcq::new(
+            BcqConfig {
+                phi: 0.1,
+                ..small()
+            },
+            DIMS,
+            0,
+        )
+        .unwrap();
         assert!(wider.restore(&bcq.checkpoint()).is_err());
     }
 
     #[test]
     fn impossible_settings_are_named() {
         for (config, key) in [
-            (BcqConfig { phi: 0.0, ..small() }, "phi"),
-            (BcqConfig { lambda: 1.5, ..small() }, "lambda"),
-            (BcqConfig { n_target: 0, ..small() }, "n_target"),
-            (BcqConfig { gamma: -0.1, ..small() }, "gamma"),
-            (BcqConfig { tau: 0.0, ..small() }, "tau"),
-            (BcqConfig { batch_size: 0, ..small() }, "batch_size"),
-            (BcqConfig { vae_lr: f64::NAN, ..small() }, "vae_lr"),
+            (
+                BcqConfig {
+                    phi: 0.0,
+                    ..small()
+                },
+                "phi",
+            ),
+            (
+                BcqConfig {
+                    lambda: 1.5,
+                    ..small()
+                },
+                "lambda",
+            ),
+            (
+                BcqConfig {
+                    n_target: 0,
+                    ..small()
+                },
+                "n_target",
+            ),
+            (
+                BcqConfig {
+                    gamma: -0.1,
+                    ..small()
+                },
+                "gamma",
+            ),
+            (
+                BcqConfig {
+                    tau: 0.0,
+                    ..small()
+                },
+                "tau",
+            ),
+            (
+                BcqConfig {
+                    batch_size: 0,
+                    ..small()
+                },
+                "batch_size",
+            ),
+            (
+                BcqConfig {
+                    vae_lr: f64::NAN,
+                    ..small()
+                },
+                "vae_lr",
+            ),
         ] {
-            let err = Bcq::new(config, DIMS, 0).err().expect("rejected").to_string();
+            let err = Bcq::new(config, DIMS, 0)
+                .err()
+                .expect("rejected")
+                .to_string();
             assert!(err.contains(key), "{err}");
         }
     }
@@ -617,8 +737,20 @@ mod tests {
         let c = BcqConfig::default();
         assert_eq!((c.phi, c.lambda, c.n_target, c.n_act), (0.05, 0.75, 10, 10));
         assert_eq!((c.gamma, c.tau, c.batch_size), (0.99, 0.005, 100));
-        assert_eq!((c.actor_lr, c.critic_lr, c.vae_lr, c.vae_hidden), (1e-3, 1e-3, 1e-3, 750));
-        let bcq = Bcq::new(c, Dims { state_dim: 11, action_dim: 3, max_action: 1.0 }, 0).unwrap();
+        assert_eq!(
+            (c.actor_lr, c.critic_lr, c.vae_lr, c.vae_hidden),
+            (1e-3, 1e-3, 1e-3, 750)
+        );
+        let bcq = Bcq::new(
+            c,
+            Dims {
+                state_dim: 11,
+                action_dim: 3,
+                max_action: 1.0,
+            },
+            0,
+        )
+        .unwrap();
         assert_eq!(bcq.vae.latent_dim(), 6, "J = 2 × action_dim");
     }
 }

@@ -265,7 +265,11 @@ mod tests {
     #[test]
     fn critic_converges_to_the_reward_on_a_one_step_bandit() {
         // One state, terminal after one step: Q(s, a) must become r(a) = 1 − (a − 0.4)².
-        let dims = Dims { state_dim: 2, action_dim: 1, max_action: 1.0 };
+        let dims = Dims {
+            state_dim: 2,
+            action_dim: 1,
+            max_action: 1.0,
+        };
         let reward = |a: f32| 1.0 - (a - 0.4) * (a - 0.4);
         let mut data = Transitions::new(2, 1);
         let s = [0.3, -0.2];
@@ -273,7 +277,10 @@ mod tests {
             let a = -1.0 + i as f32 / 100.0;
             data.push(&s, &[a], reward(a), &s, false);
         }
-        let config = DdpgConfig { critic_weight_decay: 0.0, ..DdpgConfig::default() };
+        let config = DdpgConfig {
+            critic_weight_decay: 0.0,
+            ..DdpgConfig::default()
+        };
         let mut ddpg = Ddpg::new(config, dims, 0).unwrap();
         for _ in 0..3000 {
             ddpg.train(&data);
@@ -283,7 +290,12 @@ mod tests {
         let actions = Matrix::from_vec(grid.len(), 1, grid.clone()).unwrap();
         let q = ddpg.value(&states, &actions).unwrap().clone();
         for (i, &a) in grid.iter().enumerate() {
-            assert!((q.get(i, 0) - reward(a)).abs() < 0.05, "Q(s, {a}) = {} vs r = {}", q.get(i, 0), reward(a));
+            assert!(
+                (q.get(i, 0) - reward(a)).abs() < 0.05,
+                "Q(s, {a}) = {} vs r = {}",
+                q.get(i, 0),
+                reward(a)
+            );
         }
         // The actor climbs the critic towards argmax r = 0.4.
         let pi = ddpg.act(&Matrix::from_fn(1, 2, |_, j| s[j])).get(0, 0);
@@ -298,16 +310,35 @@ mod tests {
         let mut rng = AgentRng::seed_from_u64(1);
         let noisy = ddpg.act_explore(&obs, 0.5, &mut rng).clone();
         let mut rng2 = AgentRng::seed_from_u64(1);
-        assert_eq!(ddpg.act_explore(&obs, 0.5, &mut rng2).as_slice(), noisy.as_slice());
-        let diffs: Vec<f32> = noisy.as_slice().iter().zip(clean.as_slice()).map(|(n, c)| n - c).collect();
+        assert_eq!(
+            ddpg.act_explore(&obs, 0.5, &mut rng2).as_slice(),
+            noisy.as_slice()
+        );
+        let diffs: Vec<f32> = noisy
+            .as_slice()
+            .iter()
+            .zip(clean.as_slice())
+            .map(|(n, c)| n - c)
+            .collect();
         assert!(noisy.as_slice().iter().all(|a| a.abs() <= 1.0));
         let sd = (diffs.iter().map(|d| d * d).sum::<f32>() / diffs.len() as f32).sqrt();
-        assert!(sd > 0.3 && sd < 0.5, "noise scale {sd} for N(0, 0.5) clipped");
+        assert!(
+            sd > 0.3 && sd < 0.5,
+            "noise scale {sd} for N(0, 0.5) clipped"
+        );
     }
 
     #[test]
     fn deterministic_and_resumable() {
-        let other = crate::Bcq::new(crate::BcqConfig { vae_hidden: 16, ..Default::default() }, DIMS, 0).unwrap();
+        let other = crate::Bcq::new(
+            crate::BcqConfig {
+                vae_hidden: 16,
+                ..Default::default()
+            },
+            DIMS,
+            0,
+        )
+        .unwrap();
         testutil::check_determinism_and_checkpoints(
             |seed| Box::new(Ddpg::new(DdpgConfig::default(), DIMS, seed).unwrap()),
             &other,
@@ -317,9 +348,15 @@ mod tests {
     #[test]
     fn defaults_are_the_papers() {
         let c = DdpgConfig::default();
-        assert_eq!((c.actor_lr, c.critic_lr, c.critic_weight_decay), (1e-4, 1e-3, 1e-2));
+        assert_eq!(
+            (c.actor_lr, c.critic_lr, c.critic_weight_decay),
+            (1e-4, 1e-3, 1e-2)
+        );
         assert_eq!((c.gamma, c.tau, c.batch_size), (0.99, 0.005, 100));
-        let e = Ddpg::new(DdpgConfig { actor_lr: 0.0, ..c }, DIMS, 0).err().unwrap().to_string();
+        let e = Ddpg::new(DdpgConfig { actor_lr: 0.0, ..c }, DIMS, 0)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("actor_lr"), "{e}");
     }
 }

@@ -7,17 +7,25 @@
 //! Q-learning and KBRL on finite MDPs, and the report of `batchrl toy`.
 
 mod agent;
+mod bc;
 mod bcq;
 pub mod bench;
 mod ddpg;
+mod dqn;
+mod ensemble;
 mod nets;
 mod registry;
 pub mod tabular;
 #[cfg(test)]
 mod testutil;
+mod vae_bc;
 
 pub use agent::{Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, Transitions};
+pub use bc::{Bc, BcConfig};
 pub use bcq::{Bcq, BcqConfig};
 pub use ddpg::{Ddpg, DdpgConfig};
+pub use dqn::{Dqn, DqnConfig};
+pub use ensemble::{Ensemble, EnsembleConfig};
 pub use nets::HIDDEN;
 pub use registry::{AGENT_NAMES, make_default};
+pub use vae_bc::{VaeBc, VaeBcConfig};

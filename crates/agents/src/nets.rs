@@ -138,7 +138,11 @@ pub(crate) fn mlp(
     rng: &mut AgentRng,
 ) -> Result<Mlp<f32>, AgentError> {
     let builder = inputs.iter().fold(MlpBuilder::new(), |b, &(width, grad)| {
-        if grad { b.input(width) } else { b.input_no_grad(width) }
+        if grad {
+            b.input(width)
+        } else {
+            b.input_no_grad(width)
+        }
     });
     hidden
         .iter()
@@ -151,10 +155,22 @@ pub(crate) fn mlp(
 /// Checks a `hidden` setting: at least one layer, every width positive.
 pub(crate) fn check_hidden(agent: &'static str, hidden: &[usize]) -> Result<(), AgentError> {
     let ok = !hidden.is_empty() && hidden.iter().all(|&w| w >= 1);
-    crate::agent::require(ok, agent, "hidden", format!("{hidden:?}"), "needs at least one layer, every width positive")
+    crate::agent::require(
+        ok,
+        agent,
+        "hidden",
+        format!("{hidden:?}"),
+        "needs at least one layer, every width positive",
+    )
 }
 
 /// Checks that a learning rate (or other step size) is positive and finite.
 pub(crate) fn check_lr(agent: &'static str, key: &'static str, lr: f64) -> Result<(), AgentError> {
-    crate::agent::require(lr > 0.0 && lr.is_finite(), agent, key, lr, "must be positive")
+    crate::agent::require(
+        lr > 0.0 && lr.is_finite(),
+        agent,
+        key,
+        lr,
+        "must be positive",
+    )
 }

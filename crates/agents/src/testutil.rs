@@ -4,7 +4,11 @@ use crate::agent::{Agent, Dims, Transitions};
 use crate::bench::random_transitions;
 
 /// Small Hopper-like dimensions for tests.
-pub const DIMS: Dims = Dims { state_dim: 5, action_dim: 2, max_action: 1.0 };
+pub const DIMS: Dims = Dims {
+    state_dim: 5,
+    action_dim: 2,
+    max_action: 1.0,
+};
 
 /// A batch of random transitions of [`DIMS`].
 pub fn data() -> Transitions {
@@ -14,7 +18,13 @@ pub fn data() -> Transitions {
 /// Losses of `n` iterations, as bits.
 pub fn losses(agent: &mut dyn Agent, data: &Transitions, n: usize) -> Vec<u64> {
     (0..n)
-        .flat_map(|_| agent.train(data).iter().map(|(_, v)| v.to_bits()).collect::<Vec<_>>())
+        .flat_map(|_| {
+            agent
+                .train(data)
+                .iter()
+                .map(|(_, v)| v.to_bits())
+                .collect::<Vec<_>>()
+        })
         .collect()
 }
 
@@ -25,23 +35,49 @@ pub fn check_determinism_and_checkpoints(make: impl Fn(u64) -> Box<dyn Agent>, o
     let data = data();
     let mut a = make(1);
     let first = losses(a.as_mut(), &data, 50);
-    assert_eq!(first, losses(make(1).as_mut(), &data, 50), "{}: same seed, same losses", a.name());
-    assert_ne!(first, losses(make(2).as_mut(), &data, 50), "{}: seeds matter", a.name());
+    assert_eq!(
+        first,
+        losses(make(1).as_mut(), &data, 50),
+        "{}: same seed, same losses",
+        a.name()
+    );
+    assert_ne!(
+        first,
+        losses(make(2).as_mut(), &data, 50),
+        "{}: seeds matter",
+        a.name()
+    );
     assert!(first.iter().all(|b| f64::from_bits(*b).is_finite()));
 
     let ckpt = a.checkpoint();
     let bytes = ckpt.to_bytes().unwrap();
     let going_on = losses(a.as_mut(), &data, 50);
     let mut resumed = make(99);
-    resumed.restore(&nn::Checkpoint::from_bytes(&bytes).unwrap()).unwrap();
+    resumed
+        .restore(&nn::Checkpoint::from_bytes(&bytes).unwrap())
+        .unwrap();
     assert_eq!(resumed.iterations(), 50);
-    assert_eq!(losses(resumed.as_mut(), &data, 50), going_on, "{}: resumed run differs", a.name());
+    assert_eq!(
+        losses(resumed.as_mut(), &data, 50),
+        going_on,
+        "{}: resumed run differs",
+        a.name()
+    );
 
     let obs = nn::Matrix::from_fn(3, DIMS.state_dim, |i, j| (i as f32 - j as f32) * 0.1);
     let name = a.name();
     let acted = a.act(&obs).as_slice().to_vec();
-    assert_eq!(acted, resumed.act(&obs).as_slice(), "{name}: actions after restore");
+    assert_eq!(
+        acted,
+        resumed.act(&obs).as_slice(),
+        "{name}: actions after restore"
+    );
 
     let foreign = other.checkpoint();
-    assert!(a.restore(&foreign).is_err(), "{}: accepted a {} checkpoint", a.name(), other.name());
+    assert!(
+        a.restore(&foreign).is_err(),
+        "{}: accepted a {} checkpoint",
+        a.name(),
+        other.name()
+    );
 }

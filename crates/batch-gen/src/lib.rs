@@ -1,3 +1,44 @@
 //! `batch-gen`: the replay buffer and its file format, behavioural training,
-//! and the batch types of the paper (final, concurrent, imitation, imperfect,
-//! random). (Issue 5 fills it in.)
+//! and the batch types of the paper (SPEC.md §4): final buffer, concurrent,
+//! imitation, imperfect demonstrations, random.
+//!
+//! A batch is named by the hash of everything that determines it (the model
+//! file's bytes included) and cached: [`Cache::generate`] reuses a batch that
+//! exists and shares behavioural trainings between the batch types that need
+//! the same one. [`BatchFile`] opens a batch, checking its checksum.
+
+mod buffer;
+mod evaluate;
+mod format;
+mod generate;
+pub mod npz;
+mod progress;
+mod recorder;
+mod spec;
+
+pub use buffer::{BufferDims, Prefix, ReplayBuffer, Transition};
+pub use evaluate::{Rollouts, episode_returns, eval_reset_seeds, mean_std};
+pub use format::{BatchError, BatchFile, BatchHeader, Column, FORMAT_VERSION, MAGIC, write_batch};
+pub use generate::{BehavioralOutcome, Cache, rank_experts, replay_concurrent, train_behavioral};
+pub use progress::{Progress, Silent};
+pub use spec::{BATCH_KINDS, BatchCell, BatchKind, BehavioralCell, BehavioralConfig, ExpertConfig};
+
+/// Errors of generating a batch.
+#[derive(Debug, thiserror::Error)]
+pub enum GenError {
+    /// An impossible setting.
+    #[error("{0}")]
+    Config(String),
+    /// The env could not be made.
+    #[error(transparent)]
+    Env(#[from] mjenv::EnvError),
+    /// A batch file could not be read or written.
+    #[error(transparent)]
+    Batch(#[from] BatchError),
+    /// An agent could not be built or restored.
+    #[error(transparent)]
+    Agent(#[from] agents::AgentError),
+    /// A policy checkpoint could not be written or read.
+    #[error(transparent)]
+    Checkpoint(#[from] nn::CheckpointError),
+}

@@ -136,3 +136,21 @@ fn vec_env_steps_each_instance_as_alone() {
     assert!(venv.restore(1, &[0.0; 3], 0).is_err());
     assert!(!venv.active()[1]);
 }
+
+#[test]
+fn a_state_captured_right_after_reset_replays_bit_identically() {
+    for name in TASK_NAMES {
+        let mut env = make(name).unwrap();
+        env.reset(Some(3));
+        let snapshot = env.snapshot();
+        let acts = actions(env.as_ref(), 20, 4);
+        let first = run(env.as_mut(), &acts);
+        let mut fresh = make(name).unwrap();
+        fresh.restore(&snapshot).unwrap();
+        assert_same(
+            &run(fresh.as_mut(), &acts),
+            &first,
+            &format!("{name}: fresh env after reset"),
+        );
+    }
+}

@@ -210,7 +210,9 @@ impl Checkpoint {
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
         metadata.insert(FORMAT_KEY.into(), FORMAT.into());
-        Ok(safetensors::serialize(views, Some(metadata))?)
+        let mut bytes = safetensors::serialize(views, Some(metadata))?;
+        canonicalise_header(&mut bytes);
+        Ok(bytes)
     }
 
     /// Parses safetensors bytes.
@@ -366,5 +368,46 @@ mod tests {
             good.restore_adam("net", &mut adam, &other),
             Err(CheckpointError::Metadata { .. })
         ));
+    }
+}
+
+/// Rewrites the JSON header of safetensors `bytes` with its keys sorted.
+/// `safetensors::serialize` takes the metadata as a `HashMap`, whose order
+/// changes from map to map; sorting makes the same checkpoint the same bytes.
+/// The compact JSON has the same length whatever the order, so the data offsets
+/// stand (the header is padded with spaces to its original length).
+fn canonicalise_header(bytes: &mut [u8]) {
+    let len = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
+    let header = &bytes[8..8 + len];
+    let value: serde_json::Value =
+        serde_json::from_slice(header).expect("safetensors wrote valid JSON");
+    let mut sorted = serde_json::to_vec(&value).expect("JSON serialises");
+    assert!(
+        sorted.len() <= len,
+        "the canonical header is no longer than safetensors'"
+    );
+    sorted.resize(len, b' ');
+    bytes[8..8 + len].copy_from_slice(&sorted);
+}
+
+#[cfg(test)]
+mod canonical_tests {
+    use super::*;
+
+    #[test]
+    fn the_same_checkpoint_is_the_same_bytes() {
+        let build = || {
+            let mut c = Checkpoint::new();
+            for k in ["b", "a", "z", "m", "x.step", "rng"] {
+                c.set_metadata(k, format!("value of {k}"));
+            }
+            c.to_bytes().unwrap()
+        };
+        let first = build();
+        for _ in 0..10 {
+            assert_eq!(build(), first);
+        }
+        let back = Checkpoint::from_bytes(&first).unwrap();
+        assert_eq!(back.metadata("z"), Some("value of z"));
     }
 }
