@@ -369,7 +369,7 @@ pub fn train_behavioral(
         }
         progress.advance(1);
     }
-    if cfg.steps % cfg.eval_every != 0 {
+    if !cfg.steps.is_multiple_of(cfg.eval_every) {
         curve.push((cfg.steps, evaluate(&mut venv, &mut agent, &seeds)));
     }
     let final_return = curve.last().expect("an evaluation").1;

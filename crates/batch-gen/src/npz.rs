@@ -40,7 +40,7 @@ fn npz_err(path: &Path) -> impl Fn(String) -> NpzError + '_ {
 }
 
 fn matrix<T: Clone>(values: Vec<T>, cols: usize) -> Array2<T> {
-    let rows = if cols == 0 { 0 } else { values.len() / cols };
+    let rows = values.len().checked_div(cols).unwrap_or(0);
     Array2::from_shape_vec((rows, cols), values).expect("a row-major matrix")
 }
 

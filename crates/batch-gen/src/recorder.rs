@@ -116,7 +116,7 @@ impl Recorder {
             reward: step.reward,
             next_obs: self.env.observation(),
             // Paper eq. 12: only a terminal before the time limit cuts the bootstrap.
-            not_done: !(step.terminal && !step.truncated),
+            not_done: !step.terminal || step.truncated,
             episode: self.episode,
             t,
         });

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::matmul::{View, ViewMut, matmul};
+use crate::matmul::{View, ViewMut, matmul, matmul_gemm_crate};
 use crate::{Activation, Linear, Matrix, MlpBuilder};
 
 /// What to measure and for how long.
@@ -175,16 +175,27 @@ fn linear_cases(rows: usize, width: usize, opts: &BenchOptions, out: &mut Vec<Be
 }
 
 /// This machine's single-core sgemm peak: a square `n × n × n` product
-/// through the same GEMM backend as the networks, timed for about `budget`.
+/// through the networks' GEMM and through the `gemm` crate, the faster of
+/// the two, each timed for about `budget`.
 pub fn sgemm_peak(n: usize, budget: Duration) -> BenchCase {
     let a = filled(n, n);
     let b = filled(n, n);
     let mut c = Matrix::zeros(n, n);
-    let seconds = time(budget, || {
-        let av = View::new(a.as_slice(), 0, n, n, n, 1);
-        let bv = View::new(b.as_slice(), 0, n, n, n, 1);
-        matmul(ViewMut::new(c.as_mut_slice(), 0, n, n, n, 1), av, bv, false);
-    });
+    // The faster of this crate's kernels and the `gemm` crate on the square
+    // product, so no network case is flattered by a slow reference.
+    let mut run = |reference: bool| {
+        time(budget, || {
+            let av = View::new(a.as_slice(), 0, n, n, n, 1);
+            let bv = View::new(b.as_slice(), 0, n, n, n, 1);
+            let cv = ViewMut::new(c.as_mut_slice(), 0, n, n, n, 1);
+            if reference {
+                matmul_gemm_crate(cv, av, bv, false);
+            } else {
+                matmul(cv, av, bv, false);
+            }
+        })
+    };
+    let seconds = run(false).min(run(true));
     BenchCase {
         name: format!("sgemm {n}×{n}×{n} (peak)"),
         flops: 2.0 * (n as f64).powi(3),

@@ -16,10 +16,22 @@
 //! | 1000×750×3, `Bᵀ` (output head)     |  18 |  21 |
 //!
 //! `gemm` (pure Rust, runtime-dispatched AVX-512 kernels, its `rayon`
-//! feature off) wins every shape that matters by 8–20 % and is used for both
-//! `f32` and `f64`. Storing weights transposed does not help: it moves the
-//! slow transposed operand from the forward product to the backward `dx`
-//! product. Weights stay in PyTorch's `[out, in]` layout.
+//! feature off) won those by 8–20 % and remains the portable path (`f64`,
+//! CPUs without AVX-512F, outputs without a unit stride). For `f32` on
+//! AVX-512F this module has its own kernels (below), measured against `gemm`
+//! in the same process (`cargo test -p nn --release perf -- --ignored
+//! --nocapture`): a 12 × 32 broadcast micro-kernel with BLIS-style packing
+//! into thread-local buffers that are reused (no allocation per call once a
+//! shape has been seen), a visiting order that follows `B`'s memory layout
+//! with the next block prefetched into L2 while the current one is used
+//! (`W` is bigger than L2 and is streamed from L3 on every pass), and a
+//! dot-product kernel for outputs narrower than a vector (the 3- and
+//! 1-wide heads, ~2.5× `gemm`). Weights stay in PyTorch's `[out, in]`
+//! layout. Every summation order depends only on the shapes, so results are
+//! bit-reproducible.
+
+use std::any::TypeId;
+use std::cell::RefCell;
 
 use crate::Float;
 
@@ -119,7 +131,8 @@ impl<'a, T> ViewMut<'a, T> {
 }
 
 /// Name of the GEMM implementation, for reports.
-pub(crate) const BACKEND: &str = "gemm 0.19 (AVX-512, no threads)";
+pub(crate) const BACKEND: &str =
+    "own AVX-512 f32 kernels (gemm 0.19 for f64 / fallback), no threads";
 
 /// `c = a · b`, or `c += a · b` when `accumulate`.
 ///
@@ -130,6 +143,29 @@ pub(crate) fn matmul<T: Float>(
     a: View<'_, T>,
     b: View<'_, T>,
     accumulate: bool,
+) {
+    matmul_with(c, a, b, accumulate, None);
+}
+
+/// [`matmul`] on the `gemm` crate alone: the reference the bench's peak is
+/// also measured with.
+pub(crate) fn matmul_gemm_crate<T: Float>(
+    c: ViewMut<'_, T>,
+    a: View<'_, T>,
+    b: View<'_, T>,
+    accumulate: bool,
+) {
+    matmul_with(c, a, b, accumulate, Some(None));
+}
+
+/// [`matmul`], optionally forcing one f32 kernel (tests) or the `gemm`
+/// crate (`Some(None)`).
+fn matmul_with<T: Float>(
+    mut c: ViewMut<'_, T>,
+    a: View<'_, T>,
+    b: View<'_, T>,
+    accumulate: bool,
+    force: Option<Option<Kernel>>,
 ) {
     assert_eq!(a.cols, b.rows, "inner dimensions differ");
     assert_eq!((c.rows, c.cols), (a.rows, b.cols), "output shape differs");
@@ -147,6 +183,26 @@ pub(crate) fn matmul<T: Float>(
         }
         return;
     }
+    if TypeId::of::<T>() == TypeId::of::<f32>() && force != Some(None) {
+        // SAFETY: `T` is `f32` (checked just above), so `ViewMut<T>` and
+        // `View<T>` are exactly `ViewMut<f32>` and `View<f32>`.
+        let (c32, a32, b32) = unsafe {
+            (
+                &mut *(&raw mut c).cast::<ViewMut<'_, f32>>(),
+                &*(&raw const a).cast::<View<'_, f32>>(),
+                &*(&raw const b).cast::<View<'_, f32>>(),
+            )
+        };
+        if matmul_f32(c32, a32, b32, accumulate, force.flatten()) {
+            return;
+        }
+    }
+    gemm_crate(c, a, b, accumulate);
+}
+
+/// The portable path: the `gemm` crate (allocates its packing buffers).
+fn gemm_crate<T: Float>(c: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, accumulate: bool) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
     // SAFETY: the three views were bounds-checked on construction for these
     // dimensions and strides, and `c` is a unique borrow that does not alias
     // itself (checked in `ViewMut::new`), so it cannot alias `a` or `b`.
@@ -172,6 +228,741 @@ pub(crate) fn matmul<T: Float>(
             false,
             gemm::Parallelism::None,
         );
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The AVX-512 f32 path.
+// ---------------------------------------------------------------------------
+
+/// Depth of one pass over `k` (a packed `MR × KC` block of `A` is 12 KiB and
+/// stays in L1).
+const KC: usize = 256;
+/// Columns of `B` packed at once (`KC × NC` floats, 768 KiB, stay in L2).
+const NC: usize = 768;
+/// The same when `B`'s columns are contiguous (`B = Wᵀ`): a chunk is then
+/// `NC_T` whole rows of `W`, and the next chunk is prefetched into L2 while
+/// this one is used, so both must fit.
+const NC_T: usize = 256;
+/// Rows of the broadcast micro-kernel (12 × 32 accumulators = 24 zmm).
+const MR: usize = 12;
+/// Columns of the broadcast micro-kernel (two zmm vectors).
+const NR: usize = 32;
+
+/// One cache line of scratch floats, so packed panels start 64-byte aligned.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Line([f32; 16]);
+
+/// Packing buffers reused by every call on this thread: after the first call
+/// at a given shape the f32 path allocates nothing.
+struct Scratch {
+    a: Vec<Line>,
+    b: Vec<Line>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = const {
+        RefCell::new(Scratch { a: Vec::new(), b: Vec::new() })
+    };
+}
+
+fn lines(buf: &mut Vec<Line>, floats: usize) -> *mut f32 {
+    let want = floats.div_ceil(16);
+    if buf.len() < want {
+        buf.resize(want, Line([0.0; 16]));
+    }
+    buf.as_mut_ptr().cast()
+}
+
+/// Whether the AVX-512 kernels can run here (`std` caches the CPUID probe).
+fn have_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// A raw strided f32 operand: element `(i, j)` at `ptr + i * rs + j * cs`.
+#[derive(Clone, Copy)]
+struct Raw {
+    ptr: *const f32,
+    rs: usize,
+    cs: usize,
+}
+
+impl Raw {
+    fn t(self) -> Self {
+        Self {
+            ptr: self.ptr,
+            rs: self.cs,
+            cs: self.rs,
+        }
+    }
+}
+
+/// `c (+)= a · b` for f32 on the AVX-512 kernels; `false` (nothing written)
+/// when the CPU or the layout is not supported.
+fn matmul_f32(
+    c: &mut ViewMut<'_, f32>,
+    a: &View<'_, f32>,
+    b: &View<'_, f32>,
+    accumulate: bool,
+    force: Option<Kernel>,
+) -> bool {
+    if !have_avx512() {
+        return false;
+    }
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let (mut ra, mut rb) = (
+        Raw {
+            ptr: a.data.as_ptr(),
+            rs: a.rs,
+            cs: a.cs,
+        },
+        Raw {
+            ptr: b.data.as_ptr(),
+            rs: b.rs,
+            cs: b.cs,
+        },
+    );
+    let cptr = c.data.as_mut_ptr();
+    let (mut m, mut n, mut crs, mut ccs) = (m, n, c.rs, c.cs);
+    let kernel = force.unwrap_or_else(|| choose(m, k, n, &ra, &rb, crs, ccs));
+    match kernel {
+        Kernel::Dot | Kernel::DotT => {
+            if kernel == Kernel::DotT {
+                (ra, rb) = (rb.t(), ra.t());
+                (m, n, crs, ccs) = (n, m, ccs, crs);
+            }
+            if ra.cs != 1 || rb.rs != 1 {
+                return false;
+            }
+            // SAFETY: AVX-512F is present; the views were bounds-checked for
+            // these shapes and strides, and `c` is a unique, self-disjoint
+            // borrow (see `matmul`).
+            unsafe { avx512::dot_gemm(m, k, n, ra, rb, cptr, crs, ccs, accumulate) };
+        }
+        Kernel::Bcast | Kernel::BcastT => {
+            if kernel == Kernel::BcastT {
+                (ra, rb) = (rb.t(), ra.t());
+                (m, n, crs, ccs) = (n, m, ccs, crs);
+            }
+            if ccs != 1 && n > 1 {
+                return false;
+            }
+            // SAFETY: as above.
+            unsafe { avx512::bcast_gemm(m, k, n, ra, rb, cptr, crs, accumulate) };
+        }
+    }
+    true
+}
+
+/// Which f32 kernel runs a product.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kernel {
+    /// Dot products along `k` (`A` rows and `B` columns contiguous), for
+    /// outputs too narrow to vectorise across.
+    Dot,
+    /// [`Kernel::Dot`] on the transposed product `cᵀ = bᵀ · aᵀ`.
+    DotT,
+    /// Broadcast `A`, vectorise across the columns of `C`.
+    Bcast,
+    /// [`Kernel::Bcast`] on the transposed product.
+    BcastT,
+}
+
+fn choose(m: usize, _k: usize, n: usize, a: &Raw, b: &Raw, crs: usize, ccs: usize) -> Kernel {
+    let nt = a.cs == 1 && b.rs == 1;
+    if nt && n < 16 && n <= m {
+        Kernel::Dot
+    } else if nt && m < 16 {
+        Kernel::DotT
+    } else if ccs == 1 || n == 1 {
+        Kernel::Bcast
+    } else if crs == 1 || m == 1 {
+        Kernel::BcastT
+    } else {
+        Kernel::Bcast
+    }
+}
+
+/// Splits `0..len` into `parts` contiguous ranges whose sizes differ by at
+/// most one, larger first; yields `(start, size)`.
+fn balanced(len: usize, parts: usize) -> impl Iterator<Item = (usize, usize)> {
+    let (base, extra) = (len / parts, len % parts);
+    (0..parts).map(move |i| (i * base + i.min(extra), base + usize::from(i < extra)))
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{KC, MR, NC, NC_T, NR, Raw, SCRATCH, balanced, lines};
+    use std::arch::x86_64::*;
+
+    /// Lane mask of the first `n` (≤ 16) lanes.
+    #[inline(always)]
+    fn lanes(n: usize) -> __mmask16 {
+        if n >= 16 { 0xFFFF } else { (1u16 << n) - 1 }
+    }
+
+    /// `c[0..rows, 0..nr] (+)= Σ_p a[p] ⊗ b[p]` over `kc` steps: `rows`
+    /// (= `M`) scalars of `A` at `a + p * lda + r`, `NV` vectors of `B` at
+    /// `b + p * ldb`, `C` rows at `c + r * ldc`, `mask` the valid lanes of
+    /// each column vector.
+    ///
+    /// # Safety
+    /// AVX-512F; every address above must be readable (`B` only in its
+    /// masked lanes) and the `C` tile writable.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn bcast_kernel<const M: usize, const NV: usize>(
+        kc: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        mask: [__mmask16; 8],
+        load_c: bool,
+    ) {
+        let mut acc = [[_mm512_setzero_ps(); NV]; M];
+        // SAFETY (whole body): addresses as promised by the caller.
+        unsafe {
+            if load_c {
+                for (r, row) in acc.iter_mut().enumerate() {
+                    for (v, x) in row.iter_mut().enumerate() {
+                        *x = _mm512_maskz_loadu_ps(mask[v], c.add(r * ldc + 16 * v));
+                    }
+                }
+            }
+            let (mut ap, mut bp) = (a, b);
+            for _ in 0..kc {
+                let mut bv = [_mm512_setzero_ps(); NV];
+                for (v, x) in bv.iter_mut().enumerate() {
+                    *x = _mm512_loadu_ps(bp.add(16 * v));
+                }
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let av = _mm512_set1_ps(*ap.add(r));
+                    for (x, &bb) in row.iter_mut().zip(&bv) {
+                        *x = _mm512_fmadd_ps(av, bb, *x);
+                    }
+                }
+                ap = ap.add(lda);
+                bp = bp.add(ldb);
+            }
+            for (r, row) in acc.iter().enumerate() {
+                for (v, &x) in row.iter().enumerate() {
+                    _mm512_mask_storeu_ps(c.add(r * ldc + 16 * v), mask[v], x);
+                }
+            }
+        }
+    }
+
+    /// Dispatches [`bcast_kernel`] on a runtime row count `1..=MR`.
+    ///
+    /// # Safety
+    /// As [`bcast_kernel`] with `M = rows`.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn bcast_tile(
+        rows: usize,
+        nr: usize,
+        kc: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        load_c: bool,
+    ) {
+        let mask = [lanes(nr), lanes(nr.saturating_sub(16)), 0, 0, 0, 0, 0, 0];
+        macro_rules! go {
+            ($($m:literal)*) => {
+                match (rows, nr > 16) {
+                    $(
+                        // SAFETY: `rows == $m` and the caller's contract.
+                        ($m, true) => unsafe {
+                            bcast_kernel::<$m, 2>(kc, a, lda, b, ldb, c, ldc, mask, load_c)
+                        },
+                        // SAFETY: as above.
+                        ($m, false) => unsafe {
+                            bcast_kernel::<$m, 1>(kc, a, lda, b, ldb, c, ldc, mask, load_c)
+                        },
+                    )*
+                    _ => unreachable!("row block of {rows}"),
+                }
+            };
+        }
+        go!(1 2 3 4 5 6 7 8 9 10 11 12);
+    }
+
+    /// Packs rows `i0 .. i0 + rows` and depths `p0 .. p0 + kc` of `a` as
+    /// `dst[p * rows + r] = a[i0 + r, p0 + p]`.
+    ///
+    /// # Safety
+    /// AVX-512F; the source elements readable, `dst` writable for
+    /// `kc * rows` floats.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn pack_a(a: Raw, i0: usize, rows: usize, p0: usize, kc: usize, dst: *mut f32) {
+        // SAFETY (whole body): addresses as promised by the caller.
+        unsafe {
+            let src = a.ptr.add(i0 * a.rs + p0 * a.cs);
+            if a.cs == 1 {
+                // Rows contiguous in `p`: transpose 16 × 16 blocks.
+                let mut p = 0;
+                while p < kc {
+                    let w = (kc - p).min(16);
+                    let mut t = [_mm512_setzero_ps(); 16];
+                    for (r, x) in t.iter_mut().enumerate().take(rows) {
+                        *x = _mm512_maskz_loadu_ps(lanes(w), src.add(r * a.rs + p));
+                    }
+                    let t = transpose16(t);
+                    let rmask = lanes(rows);
+                    for (q, &x) in t.iter().enumerate().take(w) {
+                        _mm512_mask_storeu_ps(dst.add((p + q) * rows), rmask, x);
+                    }
+                    p += w;
+                }
+            } else {
+                for p in 0..kc {
+                    for r in 0..rows {
+                        *dst.add(p * rows + r) = *src.add(r * a.rs + p * a.cs);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Packs columns `j0 .. j0 + nr` (≤ 32) and depths `p0 .. p0 + kc` of
+    /// `b` as `dst[p * 32 + j] = b[p0 + p, j0 + j]`, zero beyond `nr`.
+    ///
+    /// # Safety
+    /// AVX-512F; the source elements readable, `dst` writable for `kc * 32`
+    /// floats.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn pack_b(b: Raw, p0: usize, kc: usize, j0: usize, nr: usize, dst: *mut f32) {
+        // SAFETY (whole body): addresses as promised by the caller.
+        unsafe {
+            let src = b.ptr.add(p0 * b.rs + j0 * b.cs);
+            if b.cs == 1 {
+                let mask = [lanes(nr), lanes(nr.saturating_sub(16))];
+                for p in 0..kc {
+                    for (v, &mk) in mask.iter().enumerate() {
+                        let x = _mm512_maskz_loadu_ps(mk, src.add(p * b.rs + 16 * v));
+                        _mm512_store_ps(dst.add(p * NR + 16 * v), x);
+                    }
+                }
+            } else if b.rs == 1 {
+                // Columns contiguous in `p` (`B = Wᵀ`): transpose 16 × 16.
+                for h in 0..2 {
+                    let cols = nr.saturating_sub(16 * h).min(16);
+                    let base = src.add(16 * h * b.cs);
+                    let out = dst.add(16 * h);
+                    let mut p = 0;
+                    if cols == 16 {
+                        while p + 16 <= kc {
+                            let t = transpose16(std::array::from_fn(|j| {
+                                _mm512_loadu_ps(base.add(j * b.cs + p))
+                            }));
+                            for (q, &x) in t.iter().enumerate() {
+                                _mm512_store_ps(out.add((p + q) * NR), x);
+                            }
+                            p += 16;
+                        }
+                    }
+                    while p < kc {
+                        let w = (kc - p).min(16);
+                        let mut t = [_mm512_setzero_ps(); 16];
+                        for (j, x) in t.iter_mut().enumerate().take(cols) {
+                            *x = _mm512_maskz_loadu_ps(lanes(w), base.add(j * b.cs + p));
+                        }
+                        let t = transpose16(t);
+                        for (q, &x) in t.iter().enumerate().take(w) {
+                            _mm512_store_ps(out.add((p + q) * NR), x);
+                        }
+                        p += w;
+                    }
+                }
+            } else {
+                for p in 0..kc {
+                    for j in 0..NR {
+                        *dst.add(p * NR + j) = if j < nr {
+                            *src.add(p * b.rs + j * b.cs)
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+            }
+        }
+    }
+
+    /// Transpose of a 16 × 16 block held as 16 row vectors.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn transpose16(r: [__m512; 16]) -> [__m512; 16] {
+        let t: [__m512d; 16] = std::array::from_fn(|i| {
+            let (x, y) = (r[i & !1], r[i | 1]);
+            _mm512_castps_pd(if i & 1 == 0 {
+                _mm512_unpacklo_ps(x, y)
+            } else {
+                _mm512_unpackhi_ps(x, y)
+            })
+        });
+        // t[4i + q] (q = 0..4) = lo(r0, r1), hi(r0, r1), lo(r2, r3), hi(r2, r3).
+        let r: [__m512; 16] = std::array::from_fn(|i| {
+            let (g, q) = (i & !3, i & 3);
+            let (x, y) = (t[g + (q >> 1)], t[g + 2 + (q >> 1)]);
+            _mm512_castpd_ps(if q & 1 == 0 {
+                _mm512_unpacklo_pd(x, y)
+            } else {
+                _mm512_unpackhi_pd(x, y)
+            })
+        });
+        // Lane `l` of `r[4i + q]` now holds column `4l + q` of rows 4i..4i+4.
+        let u: [__m512; 16] = std::array::from_fn(|i| {
+            let (q, s) = (i & 3, i >> 2);
+            let (x, y) = (r[q + 8 * (s >> 1)], r[q + 4 + 8 * (s >> 1)]);
+            if s & 1 == 0 {
+                _mm512_shuffle_f32x4::<0x44>(x, y)
+            } else {
+                _mm512_shuffle_f32x4::<0xEE>(x, y)
+            }
+        });
+        // u[q + 4s]: s = 0: lanes 0,1 of rows-groups 0,1; s = 1: lanes 2,3 of
+        // groups 0,1; s = 2, 3: the same for groups 2,3.
+        std::array::from_fn(|c| {
+            let (l, q) = (c >> 2, c & 3);
+            let (x, y) = (u[q + 4 * (l >> 1)], u[q + 4 * (2 + (l >> 1))]);
+            if l & 1 == 0 {
+                _mm512_shuffle_f32x4::<0x88>(x, y)
+            } else {
+                _mm512_shuffle_f32x4::<0xDD>(x, y)
+            }
+        })
+    }
+
+    /// Software prefetch (into L2) of one address range, spread evenly over
+    /// the micro-kernel calls of the block before the one that reads it, so
+    /// the stream of `B` from L3 overlaps the arithmetic.
+    struct Prefetch {
+        next: usize,
+        end: usize,
+        per_call: usize,
+    }
+
+    impl Prefetch {
+        const NONE: Self = Self {
+            next: 0,
+            end: 0,
+            per_call: 0,
+        };
+
+        /// Elements `first ..= last` of `b` (if that range is dense enough
+        /// to be worth it), over `calls` kernel calls.
+        fn new(
+            b: Raw,
+            first: (usize, usize),
+            last: (usize, usize),
+            useful: usize,
+            calls: usize,
+        ) -> Self {
+            let lo = b.ptr.wrapping_add(first.0 * b.rs + first.1 * b.cs) as usize & !63;
+            let hi = b.ptr.wrapping_add(last.0 * b.rs + last.1 * b.cs + 1) as usize;
+            if hi <= lo || hi - lo > 8 * useful.next_multiple_of(16) / 4 || calls == 0 {
+                return Self::NONE;
+            }
+            let lines = (hi - lo).div_ceil(64);
+            Self {
+                next: lo,
+                end: hi,
+                per_call: lines.div_ceil(calls),
+            }
+        }
+
+        #[inline(always)]
+        fn step(&mut self) {
+            for _ in 0..self.per_call {
+                if self.next >= self.end {
+                    return;
+                }
+                // SAFETY: a prefetch never faults; the address is inside `b`.
+                unsafe { _mm_prefetch::<_MM_HINT_T1>(self.next as *const i8) };
+                self.next += 64;
+            }
+        }
+    }
+
+    /// `c (+)= a · b` with `c` row-major (`c[i * ldc + j]`, any `a`, `b`
+    /// strides), BLIS-style: `A` is packed once (or read in place when its
+    /// columns are contiguous); `k` runs in passes of ≤ `KC` and `n` in
+    /// chunks, each (pass, chunk) block of `B` packed into 32-column panels
+    /// that stay in L2; for every row block of ≤ `MR` rows (sized evenly)
+    /// the `A` block stays in L1 while the micro-kernel streams the `B`
+    /// panels past it. Blocks are visited in the order `B` lies in memory
+    /// (chunks outer when `B`'s columns are contiguous, passes outer
+    /// otherwise) and the next outer block of `B` is prefetched meanwhile.
+    /// Summation order depends only on the shapes.
+    ///
+    /// # Safety
+    /// AVX-512F; `a`, `b` readable and `c` writable (and self-disjoint) at
+    /// every element of their `m × k`, `k × n`, `m × n` shapes.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn bcast_gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: Raw,
+        b: Raw,
+        c: *mut f32,
+        ldc: usize,
+        accumulate: bool,
+    ) {
+        SCRATCH.with_borrow_mut(|s| {
+            let kpasses = k.div_ceil(KC);
+            let kmax = k.div_ceil(kpasses);
+            let a_direct = a.rs == 1 && m > 1;
+            // Chunks outer only while the whole of `A` stays in L2.
+            let nt = b.rs == 1 && b.cs != 1 && k > 1 && (a_direct || m * k <= 1 << 17);
+            let ncmax = if nt { NC_T } else { NC };
+            let nchunks = n.div_ceil(ncmax);
+            let chunk = n.div_ceil(nchunks).next_multiple_of(NR);
+            let pb = lines(&mut s.b, kmax * chunk);
+            let blocks = m.div_ceil(MR);
+            // A small `A` is packed once; a large one block by block.
+            let pack_once = !a_direct && m * k <= 1 << 17;
+            let pa = if a_direct {
+                std::ptr::null_mut()
+            } else if pack_once {
+                let pa = lines(&mut s.a, m * k);
+                for (p0, kc) in balanced(k, kpasses) {
+                    for (i, rows) in balanced(m, blocks) {
+                        // SAFETY: in bounds of `a` (caller) and of the
+                        // scratch sized above.
+                        unsafe { pack_a(a, i, rows, p0, kc, pa.add(p0 * m + i * kc)) };
+                    }
+                }
+                pa
+            } else {
+                lines(&mut s.a, MR * kmax)
+            };
+            let panels = |nc: usize| nc.div_ceil(NR);
+            // One (pass, chunk) block.
+            let block = |p0: usize, kc: usize, j0: usize, nc: usize, pf: &mut Prefetch| {
+                let load_c = accumulate || p0 > 0;
+                for (q, jj) in (0..nc).step_by(NR).enumerate() {
+                    // SAFETY: in bounds of `b` (caller) and of the scratch.
+                    unsafe { pack_b(b, p0, kc, j0 + jj, (nc - jj).min(NR), pb.add(q * kc * NR)) };
+                }
+                for (i, rows) in balanced(m, blocks) {
+                    let (ap, lda) = if a_direct {
+                        // SAFETY: in bounds of `a`.
+                        (unsafe { a.ptr.add(i + p0 * a.cs) }, a.cs)
+                    } else if pack_once {
+                        // SAFETY: in bounds of the packed scratch.
+                        (unsafe { pa.add(p0 * m + i * kc).cast_const() }, rows)
+                    } else {
+                        // SAFETY: in bounds of `a` and of the scratch.
+                        unsafe { pack_a(a, i, rows, p0, kc, pa) };
+                        (pa.cast_const(), rows)
+                    };
+                    for (q, jj) in (0..nc).step_by(NR).enumerate() {
+                        pf.step();
+                        // SAFETY: the tile is inside `c`; the packed panel
+                        // holds `kc × 32` floats.
+                        unsafe {
+                            bcast_tile(
+                                rows,
+                                (nc - jj).min(NR),
+                                kc,
+                                ap,
+                                lda,
+                                pb.add(q * kc * NR),
+                                NR,
+                                c.add(i * ldc + j0 + jj),
+                                ldc,
+                                load_c,
+                            )
+                        };
+                    }
+                }
+            };
+            let chunks = || (0..n).step_by(chunk).map(|j0| (j0, (n - j0).min(chunk)));
+            if nt {
+                // `B = Wᵀ`: a chunk of columns is a run of rows of `W`.
+                let mut it = chunks().peekable();
+                while let Some((j0, nc)) = it.next() {
+                    let mut pf = match it.peek() {
+                        Some(&(j1, nc1)) => Prefetch::new(
+                            b,
+                            (0, j1),
+                            (k - 1, j1 + nc1 - 1),
+                            k * nc1,
+                            kpasses * blocks * panels(nc),
+                        ),
+                        None => Prefetch::NONE,
+                    };
+                    for (p0, kc) in balanced(k, kpasses) {
+                        block(p0, kc, j0, nc, &mut pf);
+                    }
+                }
+            } else {
+                let mut it = balanced(k, kpasses).peekable();
+                while let Some((p0, kc)) = it.next() {
+                    let mut pf = match it.peek() {
+                        Some(&(p1, kc1)) => Prefetch::new(
+                            b,
+                            (p1, 0),
+                            (p1 + kc1 - 1, n - 1),
+                            kc1 * n,
+                            blocks * panels(n),
+                        ),
+                        None => Prefetch::NONE,
+                    };
+                    for (j0, nc) in chunks() {
+                        block(p0, kc, j0, nc, &mut pf);
+                    }
+                }
+            }
+        });
+    }
+
+    /// `c[0..M, 0..N] (+)= a · b` as dot products along `k`: `A` rows at
+    /// `a + r * lda`, `B` columns at `b + j * ldb`, both contiguous in `k`.
+    ///
+    /// # Safety
+    /// AVX-512F; those `M` rows and `N` columns readable for `k` floats, the
+    /// `C` elements writable.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn dot_kernel<const M: usize, const N: usize>(
+        k: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        rsc: usize,
+        csc: usize,
+        accumulate: bool,
+    ) {
+        let mut acc = [[_mm512_setzero_ps(); N]; M];
+        // SAFETY (whole body): addresses as promised by the caller.
+        unsafe {
+            let step = |p: usize, mk: __mmask16, acc: &mut [[__m512; N]; M]| {
+                let av: [__m512; M] =
+                    std::array::from_fn(|r| _mm512_maskz_loadu_ps(mk, a.add(r * lda + p)));
+                let bv: [__m512; N] =
+                    std::array::from_fn(|j| _mm512_maskz_loadu_ps(mk, b.add(j * ldb + p)));
+                for (row, &x) in acc.iter_mut().zip(&av) {
+                    for (s, &y) in row.iter_mut().zip(&bv) {
+                        *s = _mm512_fmadd_ps(x, y, *s);
+                    }
+                }
+            };
+            let full = k / 16 * 16;
+            let mut p = 0;
+            while p < full {
+                step(p, 0xFFFF, &mut acc);
+                p += 16;
+            }
+            if full < k {
+                step(full, lanes(k - full), &mut acc);
+            }
+            for (r, row) in acc.iter().enumerate() {
+                for (j, &x) in row.iter().enumerate() {
+                    let dst = c.add(r * rsc + j * csc);
+                    let s = _mm512_reduce_add_ps(x);
+                    *dst = if accumulate { *dst + s } else { s };
+                }
+            }
+        }
+    }
+
+    /// `c (+)= a · b` by [`dot_kernel`] tiles; `a.cs == 1`, `b.rs == 1`.
+    ///
+    /// # Safety
+    /// As [`bcast_gemm`], with `c` strided by `(rsc, csc)`.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn dot_gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: Raw,
+        b: Raw,
+        c: *mut f32,
+        rsc: usize,
+        csc: usize,
+        accumulate: bool,
+    ) {
+        macro_rules! tile {
+            ($i:expr, $rows:expr, $j:expr, $cols:expr; $($mm:literal)*) => {{
+                let (i, j) = ($i, $j);
+                // SAFETY: the tile is inside the operands (caller).
+                let (ap, bp, cp) = unsafe {
+                    (a.ptr.add(i * a.rs), b.ptr.add(j * b.cs), c.add(i * rsc + j * csc))
+                };
+                match ($rows, $cols) {
+                    $(
+                        // SAFETY: a `rows × cols` tile inside the operands.
+                        ($mm, 1) => unsafe { dot_kernel::<$mm, 1>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
+                        ($mm, 2) => unsafe { dot_kernel::<$mm, 2>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
+                        ($mm, 3) => unsafe { dot_kernel::<$mm, 3>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
+                        ($mm, 4) => unsafe { dot_kernel::<$mm, 4>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
+                    )*
+                    _ => unreachable!(),
+                }
+            }};
+        }
+        for (j, cols) in balanced(n, n.div_ceil(4)) {
+            // Register budget: M·N accumulators + M rows + 1 column ≤ 32.
+            let mmax = [12, 9, 7, 5][cols - 1];
+            for (i, rows) in balanced(m, m.div_ceil(mmax)) {
+                tile!(i, rows, j, cols; 1 2 3 4 5 6 7 8 9 10 11 12);
+            }
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+mod avx512 {
+    use super::Raw;
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn bcast_gemm(
+        _: usize,
+        _: usize,
+        _: usize,
+        _: Raw,
+        _: Raw,
+        _: *mut f32,
+        _: usize,
+        _: bool,
+    ) {
+        unreachable!("AVX-512 is x86-64 only")
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn dot_gemm(
+        _: usize,
+        _: usize,
+        _: usize,
+        _: Raw,
+        _: Raw,
+        _: *mut f32,
+        _: usize,
+        _: usize,
+        _: bool,
+    ) {
+        unreachable!("AVX-512 is x86-64 only")
     }
 }
 
@@ -214,5 +1005,305 @@ mod tests {
                 assert_eq!(c, twice);
             }
         }
+    }
+
+    /// A stored operand: its buffer and the view of it the test multiplies.
+    struct Operand {
+        data: Vec<f32>,
+        offset: usize,
+        rs: usize,
+        cs: usize,
+    }
+
+    /// `rows × cols` values in a buffer laid out row- or column-major, with
+    /// a leading offset and padded leading dimension, like the weight blocks
+    /// of a multi-input layer.
+    fn operand(rows: usize, cols: usize, transposed: bool, seed: u64) -> Operand {
+        let (offset, pad) = (3, 5);
+        let (rs, cs) = if transposed {
+            (1, rows + pad)
+        } else {
+            (cols + pad, 1)
+        };
+        let len = offset + rows.max(1) * cols.max(1) + (rows + cols) * pad + 1;
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let data = (0..len)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+            })
+            .collect();
+        Operand {
+            data,
+            offset,
+            rs,
+            cs,
+        }
+    }
+
+    impl Operand {
+        fn view(&self, rows: usize, cols: usize) -> View<'_, f32> {
+            View::new(&self.data, self.offset, rows, cols, self.rs, self.cs)
+        }
+        fn at(&self, i: usize, j: usize) -> f32 {
+            self.data[self.offset + i * self.rs + j * self.cs]
+        }
+    }
+
+    /// Every f32 kernel (and the automatic choice) against an f64 triple
+    /// loop, on shapes that are not multiples of any tile, for every
+    /// operand and output layout, overwriting and accumulating.
+    #[test]
+    fn f32_kernels_match_naive_product() {
+        let shapes = [
+            (1, 1, 1),
+            (1, 750, 1),
+            (7, 5, 3),
+            (1, 7, 100),
+            (100, 7, 1),
+            (13, 17, 33),
+            (12, 256, 32),
+            (17, 300, 16),
+            (100, 750, 3),
+            (100, 14, 750),
+            (100, 750, 750),
+            (750, 100, 750),
+            (1000, 17, 100),
+            (11, 1000, 47),
+            (1000, 750, 3),
+        ];
+        let kernels = [
+            None,
+            Some(Kernel::Dot),
+            Some(Kernel::DotT),
+            Some(Kernel::Bcast),
+            Some(Kernel::BcastT),
+        ];
+        let mut seed = 0;
+        let mut ran_fast = 0;
+        for &(m, k, n) in &shapes {
+            for layout in 0..8 {
+                let (at, bt, ct) = (layout & 1 != 0, layout & 2 != 0, layout & 4 != 0);
+                seed += 1;
+                let a = operand(m, k, at, seed);
+                let b = operand(k, n, bt, seed + 1000);
+                let c0 = operand(m, n, ct, seed + 2000);
+                for &kernel in &kernels {
+                    // The dot kernels need contiguous `A` rows and `B` columns.
+                    if matches!(kernel, Some(Kernel::Dot | Kernel::DotT))
+                        && !(a.cs == 1 && b.rs == 1)
+                    {
+                        continue;
+                    }
+                    for accumulate in [false, true] {
+                        let mut c = c0.data.clone();
+                        let mut cv = ViewMut::new(&mut c, c0.offset, m, n, c0.rs, c0.cs);
+                        let ran =
+                            matmul_f32(&mut cv, &a.view(m, k), &b.view(k, n), accumulate, kernel);
+                        // Every layout here has a unit-stride output, which the
+                        // broadcast kernels (and the automatic choice) accept.
+                        assert!(
+                            ran || !have_avx512()
+                                || matches!(kernel, Some(Kernel::Bcast | Kernel::BcastT))
+                        );
+                        if !ran {
+                            continue;
+                        }
+                        ran_fast += 1;
+                        for i in 0..m {
+                            for j in 0..n {
+                                let (mut want, mut size) = (0.0f64, 0.0f64);
+                                for p in 0..k {
+                                    let t = f64::from(a.at(i, p)) * f64::from(b.at(p, j));
+                                    want += t;
+                                    size += t.abs();
+                                }
+                                let before = f64::from(c0.at(i, j));
+                                if accumulate {
+                                    want += before;
+                                    size += before.abs();
+                                }
+                                let got = f64::from(c[c0.offset + i * c0.rs + j * c0.cs]);
+                                let tol =
+                                    4.0 * (k as f64 + 1.0).sqrt() * f64::from(f32::EPSILON) * size
+                                        + 1e-30;
+                                assert!(
+                                    (got - want).abs() <= tol,
+                                    "{m}×{k}×{n} layout {layout} {kernel:?} acc {accumulate}: \
+                                     c[{i},{j}] = {got}, want {want} ± {tol}"
+                                );
+                            }
+                        }
+                        // Elements outside the view are untouched.
+                        let inside = |idx: usize| {
+                            idx >= c0.offset && {
+                                let r = idx - c0.offset;
+                                let (i, j) = if c0.cs == 1 {
+                                    (r / c0.rs, r % c0.rs)
+                                } else {
+                                    (r % c0.cs, r / c0.cs)
+                                };
+                                i < m && j < n
+                            }
+                        };
+                        for (idx, (&x, &y)) in c.iter().zip(&c0.data).enumerate() {
+                            assert!(
+                                inside(idx) || x.to_bits() == y.to_bits(),
+                                "wrote outside the view"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            ran_fast > 0 || !have_avx512(),
+            "the AVX-512 kernels never ran"
+        );
+    }
+
+    /// The f32 path is deterministic: same inputs, bit-identical outputs,
+    /// whatever ran before on the thread (scratch contents) or how often.
+    #[test]
+    fn f32_product_is_bit_reproducible() {
+        let (m, k, n) = (100, 750, 750);
+        let a = operand(m, k, false, 1);
+        let b = operand(k, n, true, 2);
+        let run = || {
+            let mut c = vec![0.0f32; m * n];
+            matmul(
+                ViewMut::new(&mut c, 0, m, n, n, 1),
+                a.view(m, k),
+                b.view(k, n),
+                false,
+            );
+            c
+        };
+        let first = run();
+        let other = operand(37, 29, true, 3);
+        let mut junk = vec![0.0f32; 37 * 37];
+        matmul(
+            ViewMut::new(&mut junk, 0, 37, 37, 37, 1),
+            other.view(37, 29),
+            operand(29, 37, false, 4).view(29, 37),
+            false,
+        );
+        for _ in 0..3 {
+            let again = run();
+            assert!(
+                first
+                    .iter()
+                    .zip(&again)
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod perf {
+    use super::*;
+    use std::time::Instant;
+
+    fn filled(len: usize, seed: usize) -> Vec<f32> {
+        (0..len)
+            .map(|i| ((i * 31 + seed * 17) % 23) as f32 / 23.0 - 0.5)
+            .collect()
+    }
+
+    /// `cargo test -p nn --release perf -- --ignored --nocapture`
+    #[test]
+    #[ignore = "timing, not a test"]
+    fn shapes() {
+        // (name, m, k, n, a transposed, b transposed)
+        let cases: &[(&str, usize, usize, usize, bool, bool)] = &[
+            ("l1 12x256x32 NN", 12, 256, 32, false, false),
+            ("l1 96x256x32 NN", 96, 256, 32, false, false),
+            ("l2 96x256x256 NN", 96, 256, 256, false, false),
+            ("peak 2048 NN", 2048, 2048, 2048, false, false),
+            ("fwd 100x750x750 NT", 100, 750, 750, false, true),
+            ("dx 100x750x750 NN", 100, 750, 750, false, false),
+            ("dW 750x100x750 TN", 750, 100, 750, true, false),
+            ("fwd1 100x14x750 NT", 100, 14, 750, false, true),
+            ("dec 1000x750x750 NT", 1000, 750, 750, false, true),
+            ("head 1000x750x3 NT", 1000, 750, 3, false, true),
+            ("crit 100x400x300 NT", 100, 400, 300, false, true),
+        ];
+        let reps: usize = std::env::var("REPS")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(15);
+        let only = std::env::var("ONLY").unwrap_or_default();
+        for &(name, m, k, n, at, bt) in cases {
+            if !name.contains(&only) {
+                continue;
+            }
+            let a = filled(m * k, 1);
+            let b = filled(k * n, 2);
+            let mut c = vec![0.0f32; m * n];
+            let av = if at {
+                View::new(&a, 0, k, m, m, 1).t()
+            } else {
+                View::new(&a, 0, m, k, k, 1)
+            };
+            let bv = if bt {
+                View::new(&b, 0, n, k, k, 1).t()
+            } else {
+                View::new(&b, 0, k, n, n, 1)
+            };
+            let flops = 2.0 * (m * k * n) as f64;
+            let inner = ((2e7 / flops) as usize).max(1);
+            let mut best = [f64::INFINITY; 3];
+            for _ in 0..reps {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    let iters = (flops / (2.0 * 24.0 * 16.0)) as usize;
+                    let t = Instant::now();
+                    // SAFETY: AVX-512F on the test machine.
+                    std::hint::black_box(unsafe { super::perf_kernel::probe(iters) });
+                    best[2] = best[2].min(t.elapsed().as_secs_f64());
+                }
+                for (which, force) in [None, Some(None)].into_iter().enumerate() {
+                    let t = Instant::now();
+                    for _ in 0..inner {
+                        matmul_with(ViewMut::new(&mut c, 0, m, n, n, 1), av, bv, false, force);
+                    }
+                    let s = t.elapsed().as_secs_f64() / inner as f64;
+                    best[which] = best[which].min(s);
+                }
+            }
+            println!(
+                "{name:<24} ours {:6.1} GFLOP/s {:5.1}%  gemm {:6.1} GFLOP/s {:5.1}%  (FMA probe {:6.1})",
+                flops / best[0] / 1e9,
+                100.0 * best[2] / best[0],
+                flops / best[1] / 1e9,
+                100.0 * best[2] / best[1],
+                flops / best[2] / 1e9,
+            );
+        }
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod perf_kernel {
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn probe(iters: usize) -> f32 {
+        let mut acc = [_mm512_set1_ps(1.0); 24];
+        let (b0, b1) = (_mm512_set1_ps(0.999), _mm512_set1_ps(1e-7));
+        for _ in 0..iters {
+            for x in acc.iter_mut() {
+                *x = _mm512_fmadd_ps(*x, b0, b1);
+            }
+            std::hint::black_box(());
+        }
+        let mut s = _mm512_setzero_ps();
+        for x in acc {
+            s = _mm512_add_ps(s, x);
+        }
+        _mm512_reduce_add_ps(s)
     }
 }

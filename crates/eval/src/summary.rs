@@ -1,0 +1,389 @@
+//! Finding and loading the run logs of a results dir
+//! (`<dir>/runs/<env>/<batch>/<agent>/seed<k>.mcap`, DESIGN.md "Cells,
+//! scales and results") and the per-agent numbers that `inspect` and `plot`
+//! show.
+//!
+//! Statistics over seeds use the population standard deviation (NumPy's
+//! `np.std`, as the authors' plots do). Curves are averaged per iteration
+//! over the seeds that reached it, so an unfinished seed shortens nothing.
+
+use crate::mcap_log::{RunLogReader, RunRecord};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// Errors of discovering a results dir; each names the path.
+#[derive(Debug, thiserror::Error)]
+pub enum SummaryError {
+    /// The directory has no `runs/` subdirectory.
+    #[error("{dir}: not a results dir (no runs/ inside)")]
+    NotResultsDir {
+        /// The directory given.
+        dir: PathBuf,
+    },
+    /// `runs/` holds no `seed<k>.mcap` file.
+    #[error("{dir}: no run logs under runs/<env>/<batch>/<agent>/seed<k>.mcap")]
+    NoRuns {
+        /// The directory given.
+        dir: PathBuf,
+    },
+    /// A directory could not be listed or a file written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+}
+
+/// One run log found in a results dir.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct RunFile {
+    /// Environment directory name.
+    pub env: String,
+    /// Batch type directory name.
+    pub batch: String,
+    /// Agent (variant) directory name.
+    pub agent: String,
+    /// The `k` of `seed<k>.mcap`.
+    pub seed: u64,
+    /// The file.
+    pub path: PathBuf,
+}
+
+fn list_dirs(dir: &Path) -> Result<Vec<(String, PathBuf)>, SummaryError> {
+    let io = |source| SummaryError::Io {
+        path: dir.to_owned(),
+        source,
+    };
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let entry = entry.map_err(io)?;
+        let path = entry.path();
+        if path.is_dir() {
+            out.push((entry.file_name().to_string_lossy().into_owned(), path));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Every `runs/<env>/<batch>/<agent>/seed<k>.mcap` under `dir`, sorted.
+pub fn discover_runs(dir: &Path) -> Result<Vec<RunFile>, SummaryError> {
+    let runs = dir.join("runs");
+    if !runs.is_dir() {
+        return Err(SummaryError::NotResultsDir {
+            dir: dir.to_owned(),
+        });
+    }
+    let mut out = Vec::new();
+    for (env, env_dir) in list_dirs(&runs)? {
+        for (batch, batch_dir) in list_dirs(&env_dir)? {
+            for (agent, agent_dir) in list_dirs(&batch_dir)? {
+                let io = |source| SummaryError::Io {
+                    path: agent_dir.clone(),
+                    source,
+                };
+                for entry in std::fs::read_dir(&agent_dir).map_err(io)? {
+                    let path = entry.map_err(io)?.path();
+                    let seed = path
+                        .file_name()
+                        .and_then(|n| n.to_str())
+                        .and_then(|n| n.strip_prefix("seed"))
+                        .and_then(|n| n.strip_suffix(".mcap"))
+                        .and_then(|k| k.parse().ok());
+                    if let Some(seed) = seed.filter(|_| path.is_file()) {
+                        out.push(RunFile {
+                            env: env.clone(),
+                            batch: batch.clone(),
+                            agent: agent.clone(),
+                            seed,
+                            path,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The paper's order of batch types; others follow alphabetically.
+const BATCH_ORDER: [&str; 5] = ["final", "concurrent", "imitation", "imperfect", "random"];
+/// The paper's order of agents; others (variants) follow alphabetically.
+const AGENT_ORDER: [&str; 8] = [
+    "bcq",
+    "ddpg",
+    "dqn",
+    "bc",
+    "vae-bc",
+    "vae_bc",
+    "vaebc",
+    "behavioral",
+];
+
+fn order_key<'a>(order: &[&str], name: &'a str) -> (usize, &'a str) {
+    let lower = name.to_ascii_lowercase();
+    let rank = order
+        .iter()
+        .position(|o| *o == lower)
+        .unwrap_or(order.len());
+    (rank, name)
+}
+
+/// Sorts agent names in the paper's order (BCQ, DDPG, DQN, BC, VAE-BC, then
+/// the rest alphabetically).
+pub fn sort_agents(agents: &mut [String]) {
+    agents.sort_by(|a, b| order_key(&AGENT_ORDER, a).cmp(&order_key(&AGENT_ORDER, b)));
+}
+
+/// How an agent is named in figures: the paper's spelling for the paper's
+/// agents (`bcq` → `BCQ`, `vae_bc` → `VAE-BC`), other names unchanged.
+pub fn display_name(agent: &str) -> String {
+    match agent.to_ascii_lowercase().as_str() {
+        "bcq" => "BCQ".into(),
+        "ddpg" => "DDPG".into(),
+        "dqn" => "DQN".into(),
+        "bc" => "BC".into(),
+        "vae-bc" | "vae_bc" | "vaebc" => "VAE-BC".into(),
+        "behavioral" => "Behavioral".into(),
+        _ => agent.into(),
+    }
+}
+
+/// One seed's run log, loaded.
+#[derive(Debug, Clone)]
+pub struct SeedRun {
+    /// The seed.
+    pub seed: u64,
+    /// What its log holds.
+    pub record: RunRecord,
+}
+
+/// The runs of one agent in one env × batch cell.
+#[derive(Debug, Clone)]
+pub struct AgentRuns {
+    /// Agent (variant) name.
+    pub agent: String,
+    /// Readable logs, by seed.
+    pub runs: Vec<SeedRun>,
+    /// Logs that could not be read at all, with the reason.
+    pub unreadable: Vec<(u64, PathBuf, String)>,
+}
+
+/// The runs of one env × batch cell.
+#[derive(Debug, Clone)]
+pub struct CellRuns {
+    /// Environment.
+    pub env: String,
+    /// Batch type.
+    pub batch: String,
+    /// Agents in the paper's order.
+    pub agents: Vec<AgentRuns>,
+}
+
+impl CellRuns {
+    /// `"<env> — <batch>"`, the cell's title in tables and figures.
+    pub fn title(&self) -> String {
+        format!("{} — {}", self.env, self.batch)
+    }
+}
+
+/// Every run log of a results dir, grouped by cell.
+#[derive(Debug, Clone)]
+pub struct Results {
+    /// The results dir.
+    pub dir: PathBuf,
+    /// Spec name (the name of the dir's parent, `results/<spec>/<scale>`).
+    pub spec: String,
+    /// Scale name (the dir's own name).
+    pub scale: String,
+    /// Cells, envs alphabetically, batches in the paper's order.
+    pub cells: Vec<CellRuns>,
+}
+
+impl Results {
+    /// Every agent of the dir in the paper's order (fixes colours across panels).
+    pub fn agents(&self) -> Vec<String> {
+        let set: BTreeSet<String> = self
+            .cells
+            .iter()
+            .flat_map(|c| c.agents.iter().map(|a| a.agent.clone()))
+            .collect();
+        let mut agents: Vec<String> = set.into_iter().collect();
+        sort_agents(&mut agents);
+        agents
+    }
+
+    /// Environments, alphabetically.
+    pub fn envs(&self) -> Vec<String> {
+        let set: BTreeSet<&str> = self.cells.iter().map(|c| c.env.as_str()).collect();
+        set.into_iter().map(String::from).collect()
+    }
+
+    /// Batch types in the paper's order.
+    pub fn batches(&self) -> Vec<String> {
+        let set: BTreeSet<&str> = self.cells.iter().map(|c| c.batch.as_str()).collect();
+        let mut v: Vec<String> = set.into_iter().map(String::from).collect();
+        v.sort_by(|a, b| order_key(&BATCH_ORDER, a).cmp(&order_key(&BATCH_ORDER, b)));
+        v
+    }
+}
+
+fn dir_name(p: Option<&Path>) -> String {
+    p.and_then(|p| p.file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Loads every run log under `dir` (unreadable ones are kept as such).
+pub fn load_results(dir: &Path) -> Result<Results, SummaryError> {
+    let files = discover_runs(dir)?;
+    if files.is_empty() {
+        return Err(SummaryError::NoRuns {
+            dir: dir.to_owned(),
+        });
+    }
+    let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_owned());
+    let mut cells: BTreeMap<(String, String), BTreeMap<String, AgentRuns>> = BTreeMap::new();
+    for f in files {
+        let agent = cells
+            .entry((f.env.clone(), f.batch.clone()))
+            .or_default()
+            .entry(f.agent.clone())
+            .or_insert_with(|| AgentRuns {
+                agent: f.agent.clone(),
+                runs: Vec::new(),
+                unreadable: Vec::new(),
+            });
+        match RunLogReader::open(&f.path) {
+            Ok(record) => agent.runs.push(SeedRun {
+                seed: f.seed,
+                record,
+            }),
+            Err(e) => agent.unreadable.push((f.seed, f.path, e.to_string())),
+        }
+    }
+    let mut cells: Vec<CellRuns> = cells
+        .into_iter()
+        .map(|((env, batch), agents)| {
+            let mut names: Vec<String> = agents.keys().cloned().collect();
+            sort_agents(&mut names);
+            let mut agents = agents;
+            CellRuns {
+                env,
+                batch,
+                agents: names.iter().filter_map(|n| agents.remove(n)).collect(),
+            }
+        })
+        .collect();
+    cells.sort_by(|a, b| {
+        (a.env.as_str(), order_key(&BATCH_ORDER, &a.batch))
+            .cmp(&(b.env.as_str(), order_key(&BATCH_ORDER, &b.batch)))
+    });
+    Ok(Results {
+        spec: dir_name(abs.parent()),
+        scale: dir_name(Some(&abs)),
+        dir: dir.to_owned(),
+        cells,
+    })
+}
+
+/// Mean and population standard deviation; `None` for no values.
+pub fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
+    if xs.is_empty() {
+        return None;
+    }
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    Some((mean, var.sqrt()))
+}
+
+/// Mean over seeds at each iteration any seed reached: (iteration, mean,
+/// std, seeds). Non-finite values are left out.
+pub fn curve_over_seeds<'a>(
+    seeds: impl IntoIterator<Item = &'a [(u64, f64)]>,
+) -> Vec<(u64, f64, f64, usize)> {
+    let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    for seed in seeds {
+        for &(i, y) in seed {
+            if y.is_finite() {
+                at.entry(i).or_default().push(y);
+            }
+        }
+    }
+    at.into_iter()
+        .filter_map(|(i, ys)| mean_std(&ys).map(|(m, s)| (i, m, s, ys.len())))
+        .collect()
+}
+
+/// The numbers `inspect` shows for one agent of a cell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentSummary {
+    /// Agent name.
+    pub agent: String,
+    /// Seeds whose log is finished.
+    pub seeds_finished: usize,
+    /// Seeds with a log (finished, unfinished or unreadable).
+    pub seeds_total: usize,
+    /// Smallest and largest last evaluation iteration over seeds.
+    pub last_iteration: Option<(u64, u64)>,
+    /// Mean ± std over seeds of each seed's last evaluation return.
+    pub final_return: Option<(f64, f64)>,
+    /// The best evaluation return of any seed (max over seeds of each seed's best).
+    pub best_return: Option<f64>,
+    /// Mean over seeds of each seed's last value estimate.
+    pub value_estimate: Option<f64>,
+    /// Mean over seeds of each seed's last Monte Carlo true value.
+    pub true_value: Option<f64>,
+    /// Mean over seeds of the batch's mean episode return (`/batch/info`).
+    pub behavioral: Option<f64>,
+}
+
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+impl AgentRuns {
+    /// The agent's row of the summary table.
+    pub fn summary(&self) -> AgentSummary {
+        let records = || self.runs.iter().map(|r| &r.record);
+        let last_evals: Vec<_> = records().filter_map(|r| r.eval_return.last()).collect();
+        let mean_of = |xs: Vec<f64>| mean_std(&xs).map(|(m, _)| m);
+        AgentSummary {
+            agent: self.agent.clone(),
+            seeds_finished: records().filter(|r| r.finished).count(),
+            seeds_total: self.runs.len() + self.unreadable.len(),
+            last_iteration: last_evals
+                .iter()
+                .map(|e| (e.iteration, e.iteration))
+                .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1))),
+            final_return: mean_std(
+                &last_evals
+                    .iter()
+                    .filter_map(|e| finite(e.mean))
+                    .collect::<Vec<_>>(),
+            ),
+            best_return: records()
+                .flat_map(|r| r.eval_return.iter().filter_map(|e| finite(e.mean)))
+                .reduce(f64::max),
+            value_estimate: mean_of(
+                records()
+                    .filter_map(|r| r.value_estimate.last().and_then(|v| finite(v.q_mean)))
+                    .collect(),
+            ),
+            true_value: mean_of(
+                records()
+                    .filter_map(|r| r.true_value.last().and_then(|v| finite(v.mc_mean)))
+                    .collect(),
+            ),
+            behavioral: mean_of(
+                records()
+                    .filter_map(|r| r.batch().and_then(|b| finite(b.mean_episode_return)))
+                    .collect(),
+            ),
+        }
+    }
+}
