@@ -26,6 +26,7 @@ pub mod inspect;
 pub mod mcap_log;
 pub mod plot;
 pub mod protocol;
+pub mod run;
 pub mod summary;
 pub mod synthetic;
 

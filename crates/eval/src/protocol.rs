@@ -185,11 +185,28 @@ impl Evaluator {
         batch: &BatchFile,
     ) -> Result<MonteCarlo, ProtocolError> {
         let idx = self.draw(batch, self.config.mc_samples);
+        self.true_value_of(agent, batch, &idx)
+    }
+
+    /// [`Evaluator::true_value`] of the given batch pairs (at most `mc_samples`).
+    ///
+    /// # Errors
+    /// If a state cannot be read or restored.
+    ///
+    /// # Panics
+    /// If more pairs are given than there are rollout envs.
+    pub fn true_value_of(
+        &mut self,
+        agent: &mut dyn Agent,
+        batch: &BatchFile,
+        idx: &[usize],
+    ) -> Result<MonteCarlo, ProtocolError> {
+        let n = self.mc_env.len();
+        assert!(idx.len() <= n, "{} pairs for {n} rollout envs", idx.len());
         let d = batch.header().dims.state;
         self.states.resize(idx.len() * d, 0.0);
-        batch.read_states(&idx, &mut self.states)?;
+        batch.read_states(idx, &mut self.states)?;
         let b = batch.buffer();
-        let n = idx.len();
         let act = self.mc_env.spec().act_dim;
         let mut first = vec![0.0; n * act];
         for (k, &i) in idx.iter().enumerate() {
@@ -200,21 +217,28 @@ impl Evaluator {
             }
         }
         let mut returns = vec![0.0; n];
+        let mut steps = 0;
         for (k, step) in self.mc_env.step(&first).iter().enumerate() {
-            returns[k] = step.map_or(0.0, |s| s.reward);
+            if let Some(step) = step {
+                returns[k] = step.reward;
+                steps += 1;
+            }
         }
         let mut tail = vec![0.0; n];
-        let steps = n + self
+        steps += self
             .rollouts
             .run(&mut self.mc_env, agent, self.config.gamma, &mut tail);
-        for (r, t) in returns.iter_mut().zip(&tail) {
-            *r += self.config.gamma * t;
-        }
+        let returns: Vec<f64> = returns
+            .iter()
+            .zip(&tail)
+            .take(idx.len())
+            .map(|(r, t)| r + self.config.gamma * t)
+            .collect();
         let (mean, std) = mean_std(&returns);
         Ok(MonteCarlo {
             mean,
             std,
-            n,
+            n: idx.len(),
             env_steps: steps,
         })
     }

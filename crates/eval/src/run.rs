@@ -1,0 +1,341 @@
+//! One run cell: train an agent on a batch for its iterations (or replay a
+//! concurrent batch's schedule), evaluate it by the protocol, log everything
+//! to MCAP, checkpoint at every evaluation, and resume from the last
+//! checkpoint with exactly the metrics an uninterrupted run would have.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use agents::{Agent, AgentConfig, AgentRng, Dims, Sampler};
+use batch_gen::{BatchFile, mean_std};
+use nn::Checkpoint;
+use rand::SeedableRng;
+
+use crate::mcap_log::{
+    BatchInfo, BehavioralReturn, EvalReturn, LogError, RunLog, RunMeta, TrainLoss, TrueValue,
+    ValueEstimate,
+};
+use crate::protocol::{EvalConfig, Evaluator, ProtocolError};
+
+/// Everything that determines one run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RunConfig {
+    /// Task name.
+    pub env: String,
+    /// Batch type (`concurrent` replays the batch's schedule).
+    pub batch_kind: String,
+    /// The batch file.
+    pub batch: PathBuf,
+    /// The agent's label.
+    pub label: String,
+    /// The agent.
+    pub agent: AgentConfig,
+    /// Run seed (networks, sampling, evaluation).
+    pub seed: u64,
+    /// Training iterations (ignored by concurrent runs, whose schedule decides).
+    pub iterations: u64,
+    /// The evaluation protocol.
+    pub eval: EvalConfig,
+}
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// Every iteration ran; the log is finished.
+    Finished,
+    /// Stopped on request; the last checkpoint resumes it.
+    Stopped,
+}
+
+/// What a run reports as it goes.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Status {
+    /// Iterations done.
+    pub iteration: u64,
+    /// Iterations in all.
+    pub total: u64,
+    /// The last evaluation's mean return.
+    pub last_return: Option<f64>,
+}
+
+/// Errors of a run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The batch could not be read.
+    #[error(transparent)]
+    Batch(#[from] batch_gen::BatchError),
+    /// The agent could not be built or restored.
+    #[error(transparent)]
+    Agent(#[from] agents::AgentError),
+    /// An evaluation failed.
+    #[error(transparent)]
+    Protocol(#[from] ProtocolError),
+    /// The log could not be written.
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// A checkpoint could not be written or read.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// Where each training iteration samples from: the whole batch, or for a
+/// concurrent batch the prefix the behavioural buffer had at that point.
+struct Schedule {
+    /// `(last iteration of the entry, transitions to sample from)`, cumulative.
+    ends: Vec<(u64, usize)>,
+}
+
+impl Schedule {
+    fn new(batch: &BatchFile, config: &RunConfig) -> Self {
+        if config.batch_kind == "concurrent" {
+            let mut total = 0;
+            let ends = batch
+                .header()
+                .schedule
+                .iter()
+                .map(|&(n, len)| {
+                    total += len;
+                    (total, n as usize)
+                })
+                .collect();
+            Schedule { ends }
+        } else {
+            Schedule {
+                ends: vec![(config.iterations, batch.buffer().len())],
+            }
+        }
+    }
+
+    fn total(&self) -> u64 {
+        self.ends.last().map_or(0, |e| e.0)
+    }
+
+    /// Transitions iteration `i` (1-based) samples from.
+    fn prefix(&self, i: u64) -> usize {
+        let k = self.ends.partition_point(|e| e.0 < i);
+        self.ends[k.min(self.ends.len() - 1)].1
+    }
+}
+
+fn ckpt_err(path: &Path) -> impl Fn(String) -> RunError + '_ {
+    move |message| RunError::Checkpoint {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+/// Runs (or resumes) one cell, logging to `log_path`, checkpointing to
+/// `checkpoint_path` at every evaluation; `stop` ends it early (resumable),
+/// `on_status` follows every iteration. Removes the checkpoint when finished.
+///
+/// # Errors
+/// If the batch, the agent, an evaluation, the log or a checkpoint fails.
+pub fn execute(
+    config: &RunConfig,
+    log_path: &Path,
+    checkpoint_path: &Path,
+    stop: &AtomicBool,
+    on_status: &mut dyn FnMut(Status),
+) -> Result<Outcome, RunError> {
+    let batch = BatchFile::open(&config.batch)?;
+    let env = mjenv::make(&config.env).map_err(ProtocolError::from)?;
+    let spec = env.spec();
+    let dims = Dims {
+        state_dim: spec.obs_dim,
+        action_dim: spec.act_dim,
+        max_action: spec.max_action(),
+    };
+    let mut agent = config.agent.build(dims, config.seed)?;
+    let mut evaluator = Evaluator::new(&config.env, config.seed, &config.eval)?;
+    let schedule = Schedule::new(&batch, config);
+    let total = schedule.total();
+    let cfg = &config.eval;
+
+    let mut extra = BTreeMap::new();
+    extra.insert("env".to_string(), config.env.clone());
+    extra.insert("batch".to_string(), config.batch_kind.clone());
+    extra.insert("agent".to_string(), config.label.clone());
+    let meta = RunMeta {
+        config: serde_json::json!({ "run": config, "agent_resolved": agent.config() }),
+        crate_version: env!("CARGO_PKG_VERSION").to_string(),
+        batch_hash: batch.header().hash.clone(),
+        seed: config.seed,
+        extra,
+    };
+
+    let mut last_return;
+    let mut loss_sums: BTreeMap<&'static str, f64> = BTreeMap::new();
+    let (mut log, start) = if checkpoint_path.is_file() && log_path.is_file() {
+        let ckpt = Checkpoint::load(checkpoint_path)
+            .map_err(|e| ckpt_err(checkpoint_path)(e.to_string()))?;
+        agent.restore(&ckpt)?;
+        let rng = agents_rng(&ckpt, checkpoint_path)?;
+        evaluator.set_rng(rng);
+        let iteration = agent.iterations();
+        last_return = ckpt.metadata("last_return").and_then(|v| v.parse().ok());
+        (RunLog::resume(log_path, &meta, iteration)?, iteration)
+    } else {
+        let mut log = RunLog::create(log_path, &meta)?;
+        let h = batch.header();
+        log.log(&BatchInfo {
+            iteration: 0,
+            transitions: h.transitions,
+            episodes: h.episodes,
+            mean_episode_return: h.mean_episode_return,
+        })?;
+        if config.batch_kind == "concurrent" {
+            for &(step, mean) in &h.behavioral_curve {
+                log.log(&BehavioralReturn {
+                    iteration: step,
+                    mean,
+                })?;
+            }
+        }
+        let r = evaluate_returns(&mut evaluator, agent.as_mut(), &batch, 0, &mut log)?;
+        last_return = Some(r);
+        log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, 0))?;
+        log.flush()?;
+        (log, 0)
+    };
+
+    let b = batch.buffer();
+    for i in start + 1..=total {
+        if stop.load(Ordering::Relaxed) {
+            log.flush()?;
+            return Ok(Outcome::Stopped);
+        }
+        let n = schedule.prefix(i);
+        let losses = if n == b.len() {
+            agent.train(b)
+        } else {
+            agent.train(&b.prefix(n) as &dyn Sampler)
+        };
+        for &(name, v) in losses {
+            *loss_sums.entry(name).or_insert(0.0) += v;
+        }
+        if i % cfg.loss_every == 0 || i == total {
+            let window = if i % cfg.loss_every == 0 {
+                cfg.loss_every
+            } else {
+                i % cfg.loss_every
+            };
+            let losses = loss_sums
+                .iter()
+                .map(|(k, v)| (k.to_string(), v / window as f64))
+                .collect();
+            log.log(&TrainLoss {
+                iteration: i,
+                losses,
+            })?;
+            loss_sums.clear();
+        }
+        if i % cfg.value_every == 0 {
+            log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, i))?;
+        }
+        if i % cfg.every == 0 || i == total {
+            last_return = Some(evaluate_returns(
+                &mut evaluator,
+                agent.as_mut(),
+                &batch,
+                i,
+                &mut log,
+            )?);
+            log.flush()?;
+            if i < total && i % cfg.loss_every == 0 {
+                save_checkpoint(agent.as_ref(), &evaluator, last_return, checkpoint_path)?;
+            }
+        }
+        on_status(Status {
+            iteration: i,
+            total,
+            last_return,
+        });
+    }
+    log.finish()?;
+    let _ = std::fs::remove_file(checkpoint_path);
+    Ok(Outcome::Finished)
+}
+
+/// Logs the return and the Monte Carlo true value at iteration `i`; returns the mean return.
+fn evaluate_returns(
+    evaluator: &mut Evaluator,
+    agent: &mut dyn Agent,
+    batch: &BatchFile,
+    i: u64,
+    log: &mut RunLog,
+) -> Result<f64, RunError> {
+    let returns = evaluator.returns(agent);
+    let (mean, std) = mean_std(&returns);
+    log.log(&EvalReturn {
+        iteration: i,
+        mean,
+        std,
+        returns,
+    })?;
+    let mc = evaluator.true_value(agent, batch)?;
+    log.log(&TrueValue {
+        iteration: i,
+        mc_mean: mc.mean,
+        mc_std: mc.std,
+        n: mc.n as u64,
+    })?;
+    Ok(mean)
+}
+
+fn value_estimate(
+    evaluator: &mut Evaluator,
+    agent: &mut dyn Agent,
+    batch: &BatchFile,
+    i: u64,
+) -> ValueEstimate {
+    let q = evaluator.value_estimate(agent, batch);
+    ValueEstimate {
+        iteration: i,
+        q_mean: q.unwrap_or(f64::NAN),
+    }
+}
+
+fn save_checkpoint(
+    agent: &dyn Agent,
+    evaluator: &Evaluator,
+    last_return: Option<f64>,
+    path: &Path,
+) -> Result<(), RunError> {
+    let mut ckpt = agent.checkpoint();
+    let rng = evaluator.rng();
+    let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+    ckpt.set_metadata(
+        "eval_rng",
+        format!("{seed}:{}:{}", rng.get_stream(), rng.get_word_pos()),
+    );
+    if let Some(r) = last_return {
+        ckpt.set_metadata("last_return", r.to_string());
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| ckpt_err(path)(e.to_string()))?;
+    }
+    ckpt.save(path).map_err(|e| ckpt_err(path)(e.to_string()))
+}
+
+fn agents_rng(ckpt: &Checkpoint, path: &Path) -> Result<AgentRng, RunError> {
+    let bad = || ckpt_err(path)("the evaluation generator's state is missing or malformed".into());
+    let text = ckpt.metadata("eval_rng").ok_or_else(bad)?;
+    let parts: Vec<&str> = text.split(':').collect();
+    if parts.len() != 3 || parts[0].len() != 64 {
+        return Err(bad());
+    }
+    let mut seed = [0u8; 32];
+    for (i, b) in seed.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&parts[0][2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+    }
+    let mut rng = AgentRng::from_seed(seed);
+    rng.set_stream(parts[1].parse().map_err(|_| bad())?);
+    rng.set_word_pos(parts[2].parse().map_err(|_| bad())?);
+    Ok(rng)
+}

@@ -1,0 +1,201 @@
+//! The evaluation protocol and the run loop on real (smoke-scale) batches.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use agents::{AgentConfig, BcConfig, Dims};
+use batch_gen::{BatchCell, BatchFile, BatchKind, Cache, Silent};
+use eval::mcap_log::RunLogReader;
+use eval::protocol::{EvalConfig, Evaluator};
+use eval::run::{Outcome, RunConfig, execute};
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("eval-protocol-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn random_batch(cache: &Cache, env: &str, n: u64) -> PathBuf {
+    let cell = BatchCell {
+        env: env.into(),
+        seed: 0,
+        kind: BatchKind::Random { transitions: n },
+    };
+    cache.generate(&cell, &Silent).unwrap()
+}
+
+/// InvertedPendulum pays +1 per step, so a rollout of T steps from a restored
+/// pair is worth (1 − γ^T)/(1 − γ); here T is counted by replaying the
+/// rollout by hand (restore, the batch action, then the policy).
+#[test]
+fn monte_carlo_value_is_the_discounted_sum_of_a_restored_rollout() {
+    let dir = temp("mc");
+    let cache = Cache::new(&dir);
+    let batch = BatchFile::open(&random_batch(&cache, "InvertedPendulum-v1", 300)).unwrap();
+    let gamma = 0.9;
+    let config = EvalConfig {
+        mc_samples: 1,
+        gamma,
+        ..EvalConfig::default()
+    };
+    let dims = Dims {
+        state_dim: 4,
+        action_dim: 1,
+        max_action: 3.0,
+    };
+    let mut agent = AgentConfig::Bc(BcConfig::default()).build(dims, 0).unwrap();
+    let b = batch.buffer();
+    let mut lengths = Vec::new();
+    for i in [0, 5, 17, 120, 299] {
+        let mut evaluator = Evaluator::new("InvertedPendulum-v1", 0, &config).unwrap();
+        let mc = evaluator
+            .true_value_of(agent.as_mut(), &batch, &[i])
+            .unwrap();
+        let mut state = vec![0.0; batch.header().dims.state];
+        batch.read_states(&[i], &mut state).unwrap();
+        let mut env = mjenv::make("InvertedPendulum-v1").unwrap();
+        env.restore_state(&state, b.t(i) as usize).unwrap();
+        let mut step = env.step(&[f64::from(b.action(i)[0])]);
+        let (mut t, mut by_hand, mut w) = (1, step.reward, gamma);
+        while !step.done() {
+            let obs =
+                nn::Matrix::from_vec(1, 4, env.observation().iter().map(|&x| x as f32).collect())
+                    .unwrap();
+            let a = f64::from(agent.act(&obs).get(0, 0));
+            step = env.step(&[a]);
+            by_hand += w * step.reward;
+            w *= gamma;
+            t += 1;
+        }
+        let closed = (1.0 - gamma.powi(t)) / (1.0 - gamma);
+        assert!((by_hand - closed).abs() < 1e-9);
+        assert!(
+            (mc.mean - closed).abs() < 1e-9,
+            "pair {i}: MC {} vs (1-γ^T)/(1-γ) = {closed}, T = {t}",
+            mc.mean
+        );
+        assert_eq!(mc.env_steps, t as usize);
+        lengths.push(t);
+    }
+    assert!(
+        lengths.iter().any(|&t| t > 1),
+        "some rollout goes beyond the batch action: {lengths:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn smoke_eval() -> EvalConfig {
+    EvalConfig {
+        every: 200,
+        episodes: 2,
+        value_every: 100,
+        value_samples: 20,
+        mc_samples: 5,
+        gamma: 0.99,
+        loss_every: 100,
+    }
+}
+
+fn run_config(batch: PathBuf) -> RunConfig {
+    RunConfig {
+        env: "Pendulum-v0".into(),
+        batch_kind: "random".into(),
+        batch,
+        label: "BC".into(),
+        agent: AgentConfig::Bc(BcConfig::default()),
+        seed: 3,
+        iterations: 600,
+        eval: smoke_eval(),
+    }
+}
+
+#[test]
+fn cadences_and_counts_are_as_configured() {
+    let dir = temp("cadence");
+    let cache = Cache::new(dir.join("batches"));
+    let config = run_config(random_batch(&cache, "Pendulum-v0", 1000));
+    let (log, ckpt) = (dir.join("run.mcap"), dir.join("run.ckpt"));
+    let mut statuses = 0;
+    let outcome = execute(&config, &log, &ckpt, &AtomicBool::new(false), &mut |_| {
+        statuses += 1
+    })
+    .unwrap();
+    assert_eq!(outcome, Outcome::Finished);
+    assert_eq!(statuses, 600);
+    assert!(!ckpt.exists(), "a finished run leaves no checkpoint");
+    let r = RunLogReader::open(&log).unwrap();
+    assert!(r.finished);
+    let its = |v: Vec<u64>| v;
+    assert_eq!(
+        its(r.eval_return.iter().map(|e| e.iteration).collect()),
+        vec![0, 200, 400, 600]
+    );
+    assert!(r.eval_return.iter().all(|e| e.returns.len() == 2));
+    assert_eq!(
+        its(r.true_value.iter().map(|e| e.iteration).collect()),
+        vec![0, 200, 400, 600]
+    );
+    assert!(r.true_value.iter().all(|e| e.n == 5));
+    assert_eq!(
+        its(r.value_estimate.iter().map(|e| e.iteration).collect()),
+        vec![0, 100, 200, 300, 400, 500, 600]
+    );
+    assert!(
+        r.value_estimate.iter().all(|e| e.q_mean.is_nan()),
+        "BC has no critic"
+    );
+    assert_eq!(
+        its(r.train_loss.iter().map(|e| e.iteration).collect()),
+        vec![100, 200, 300, 400, 500, 600]
+    );
+    assert!(r.train_loss.iter().all(|e| e.losses.contains_key("bc")));
+    assert_eq!(r.batch_info.len(), 1);
+    assert_eq!(r.batch_info[0].transitions, 1000);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn payloads(path: &std::path::Path) -> String {
+    let r = RunLogReader::open(path).unwrap();
+    format!(
+        "{:?}\n{:?}\n{:?}\n{:?}\n{:?}",
+        r.eval_return, r.value_estimate, r.true_value, r.train_loss, r.batch_info
+    )
+}
+
+#[test]
+fn a_stopped_run_resumes_to_the_same_metrics() {
+    let dir = temp("resume");
+    let cache = Cache::new(dir.join("batches"));
+    let mut config = run_config(random_batch(&cache, "Pendulum-v0", 1000));
+    config.agent = AgentConfig::parse("DDPG", serde_json::json!({})).unwrap();
+    let whole = dir.join("whole.mcap");
+    execute(
+        &config,
+        &whole,
+        &dir.join("whole.ckpt"),
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+
+    let (log, ckpt) = (dir.join("part.mcap"), dir.join("part.ckpt"));
+    let stop = AtomicBool::new(false);
+    let outcome = execute(&config, &log, &ckpt, &stop, &mut |s| {
+        if s.iteration == 333 {
+            stop.store(true, Ordering::Relaxed);
+        }
+    })
+    .unwrap();
+    assert_eq!(outcome, Outcome::Stopped);
+    assert!(ckpt.exists());
+    assert!(!RunLogReader::open(&log).unwrap().finished);
+    let outcome = execute(&config, &log, &ckpt, &AtomicBool::new(false), &mut |_| {}).unwrap();
+    assert_eq!(outcome, Outcome::Finished);
+    assert_eq!(
+        payloads(&log),
+        payloads(&whole),
+        "a resumed run's metrics differ"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
