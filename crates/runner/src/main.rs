@@ -2,13 +2,23 @@
 //! it parses arguments, calls them, prints tables and maps errors to exit codes
 //! (0 success, 1 run failure, 2 bad input).
 
+mod batch_cmd;
 mod bench_cmd;
+mod cells;
 mod env_cmd;
 mod error;
 
+use error::CliError;
+mod progress;
+mod run_cmd;
+mod spec;
+mod sweep;
+
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
 
 /// Offline ("batch") reinforcement learning on MuJoCo: BCQ and its baselines.
 #[derive(Parser)]
@@ -20,9 +30,29 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Runs an experiment spec: its batches, then its runs, resumably; ends
+    /// with summary.md and the figures.
+    Run(run_cmd::RunArgs),
+    /// Lists a spec's cells, their dependencies and status (--slurm: an sbatch script).
+    Plan(run_cmd::PlanArgs),
+    /// Describes an .mcap run log, or tabulates a results dir (and writes its summary.md).
+    Inspect {
+        /// An .mcap file or a results dir (results/<spec>/<scale>).
+        path: PathBuf,
+    },
+    /// Draws the paper-style figures of a results dir.
+    Plot {
+        /// The results dir (results/<spec>/<scale>).
+        dir: PathBuf,
+        /// The figure to write (.png or .svg; default: <dir>/figures/<spec>.png and .svg).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The simulated tasks: list them, describe one, or record a rollout.
     #[command(subcommand)]
     Env(env_cmd::EnvCommand),
+    /// Generates (or reuses) a spec's batches; or describes or exports a batch file.
+    Batch(BatchArgs),
     /// Throughput figures, printed as a table.
     #[command(subcommand)]
     Bench(bench_cmd::BenchCommand),
@@ -38,6 +68,22 @@ enum Command {
     },
 }
 
+/// `batchrl batch SPEC.toml [--scale S]`, or `batch info FILE`, `batch export FILE --npz OUT`.
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct BatchArgs {
+    #[command(subcommand)]
+    command: Option<batch_cmd::BatchCommand>,
+    /// The experiment spec whose batches to generate.
+    spec: Option<PathBuf>,
+    /// The scale.
+    #[arg(long, default_value = "paper")]
+    scale: String,
+    /// The shared batch cache (default: results/.batches).
+    #[arg(long)]
+    cache: Option<PathBuf>,
+}
+
 fn main() -> ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn"))
         .format_timestamp(None)
@@ -45,6 +91,31 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Env(cmd) => env_cmd::run(cmd),
+        Command::Run(args) => run_cmd::run(args),
+        Command::Plan(args) => run_cmd::plan(args),
+        Command::Inspect { path } => run_cmd::inspect(&path),
+        Command::Plot { dir, out } => run_cmd::plot(&dir, out.as_deref()),
+        Command::Batch(BatchArgs {
+            command: Some(cmd), ..
+        }) => batch_cmd::run(cmd),
+        Command::Batch(BatchArgs {
+            command: None,
+            spec: Some(spec),
+            scale,
+            cache,
+        }) => run_cmd::batches(&run_cmd::Target {
+            spec,
+            scale,
+            out: None,
+            cache,
+        }),
+        Command::Batch(BatchArgs {
+            command: None,
+            spec: None,
+            ..
+        }) => Err(CliError::BadInput(
+            "batch: give a spec (batchrl batch SPEC.toml) or a subcommand (info, export)".into(),
+        )),
         Command::Bench(cmd) => bench_cmd::run(cmd),
         Command::Toy { gamma, seed } => agents::tabular::toy_report(gamma, seed)
             .map(|report| print!("{report}"))

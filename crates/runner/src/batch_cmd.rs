@@ -1,0 +1,85 @@
+//! `batchrl batch info FILE | batch export FILE --npz OUT`.
+
+use std::path::{Path, PathBuf};
+
+use batch_gen::BatchFile;
+use clap::Subcommand;
+
+use crate::error::CliError;
+
+#[derive(Subcommand)]
+pub enum BatchCommand {
+    /// Describes a batch file: counts, dims, mean episode return, config.
+    Info {
+        /// The batch file (`results/.batches/<hash>.bin`).
+        file: PathBuf,
+    },
+    /// Writes a batch as a NumPy .npz archive, one array per field.
+    Export {
+        /// The batch file.
+        file: PathBuf,
+        /// The archive to write.
+        #[arg(long)]
+        npz: PathBuf,
+    },
+}
+
+fn open(file: &Path) -> Result<BatchFile, CliError> {
+    BatchFile::open(file).map_err(|e| CliError::BadInput(e.to_string()))
+}
+
+pub fn run(cmd: BatchCommand) -> Result<(), CliError> {
+    match cmd {
+        BatchCommand::Info { file } => {
+            let batch = open(&file)?;
+            let h = batch.header();
+            let behavioral = h
+                .behavioral_curve
+                .last()
+                .map_or("-".to_string(), |c| format!("{:.1} at step {}", c.1, c.0));
+            println!("file                 {}", file.display());
+            println!("hash                 {}", h.hash);
+            println!("env                  {}", h.env);
+            println!("kind                 {}", h.kind);
+            println!("transitions          {}", h.transitions);
+            println!(
+                "episodes             {} ({} complete)",
+                h.episodes, h.complete_episodes
+            );
+            println!("mean episode return  {:.3}", h.mean_episode_return);
+            println!(
+                "dims                 obs {}, action {}, physics state {}",
+                h.dims.obs, h.dims.action, h.dims.state
+            );
+            println!(
+                "terminals            {}",
+                (0..batch.buffer().len())
+                    .filter(|&i| !batch.buffer().not_done(i))
+                    .count()
+            );
+            println!("schedule             {} episode ends", h.schedule.len());
+            println!("behavioral policy    {behavioral}");
+            println!(
+                "memory (in RAM)      {:.1} MB",
+                batch.buffer().memory_bytes() as f64 / 1e6
+            );
+            println!(
+                "config\n{}",
+                serde_json::to_string_pretty(&h.config).expect("JSON")
+            );
+            Ok(())
+        }
+        BatchCommand::Export { file, npz } => {
+            let batch = open(&file)?;
+            batch_gen::npz::export(&batch, &npz).map_err(|e| CliError::BadInput(e.to_string()))?;
+            eprintln!(
+                "wrote {} transitions of {} to {} (arrays: {})",
+                batch.buffer().len(),
+                file.display(),
+                npz.display(),
+                batch_gen::npz::ARRAYS.join(", ")
+            );
+            Ok(())
+        }
+    }
+}

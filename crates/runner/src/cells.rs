@@ -1,0 +1,230 @@
+//! A spec's cells: behavioural trainings, batches and runs, their
+//! dependencies, their files, and whether they are done.
+
+use std::path::PathBuf;
+
+use batch_gen::{BatchCell, BatchKind, BehavioralCell, Cache};
+use eval::run::RunConfig;
+
+use crate::error::CliError;
+use crate::spec::Spec;
+
+/// What a cell does.
+#[derive(Clone, Debug)]
+pub enum Work {
+    /// Train a behavioural DDPG.
+    Behavioral(BehavioralCell),
+    /// Generate (or find) a batch.
+    Batch(BatchCell),
+    /// Train and evaluate an agent on a batch.
+    Run(Box<RunConfig>),
+}
+
+/// One unit of a sweep.
+#[derive(Clone, Debug)]
+pub struct Cell {
+    /// Stable identifier, e.g. `run/Hopper-v1/imitation/BCQ/seed0`.
+    pub id: String,
+    /// What it does.
+    pub work: Work,
+    /// Indices of the cells it needs.
+    pub deps: Vec<usize>,
+    /// The file whose existence means it is done (for runs: a marker written
+    /// after the log is finished).
+    pub done_marker: PathBuf,
+    /// Its lock file.
+    pub lock: PathBuf,
+}
+
+/// A label as a file name: letters, digits, `-`, `_`, `.`, `=` kept, the rest `_`.
+pub fn slug(label: &str) -> String {
+    label
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "-_.=".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// Paths of one sweep's results.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    /// `results/<spec>/<scale>` (or `--out`).
+    pub out: PathBuf,
+    /// The batch cache, shared by every spec.
+    pub cache: Cache,
+}
+
+impl Layout {
+    /// The run log of a run cell.
+    pub fn log(&self, env: &str, batch: &str, label: &str, seed: u64) -> PathBuf {
+        self.out
+            .join("runs")
+            .join(env)
+            .join(batch)
+            .join(slug(label))
+            .join(format!("seed{seed}.mcap"))
+    }
+
+    /// The checkpoint of a run cell.
+    pub fn checkpoint(&self, env: &str, batch: &str, label: &str, seed: u64) -> PathBuf {
+        self.out
+            .join("checkpoints")
+            .join(env)
+            .join(batch)
+            .join(slug(label))
+            .join(format!("seed{seed}.ckpt"))
+    }
+
+    /// Status files (locks, done markers, failures) of the sweep's run cells.
+    pub fn cells_dir(&self) -> PathBuf {
+        self.out.join("cells")
+    }
+
+    fn cache_lock(&self, hash: &str) -> PathBuf {
+        self.cache.dir().join("locks").join(format!("{hash}.lock"))
+    }
+}
+
+fn gen_err(e: batch_gen::GenError) -> CliError {
+    CliError::BadInput(e.to_string())
+}
+
+/// Expands `spec` into its cells: the behavioural trainings (each once, however
+/// many batches need it), then the batches, then the runs.
+///
+/// # Errors
+/// If a batch's settings are invalid.
+pub fn expand(spec: &Spec, layout: &Layout) -> Result<Vec<Cell>, CliError> {
+    let mut cells: Vec<Cell> = Vec::new();
+    let mut batch_index = Vec::new();
+    for env in &spec.envs {
+        for kind in &spec.batches {
+            for &seed in &spec.seeds {
+                let cell = BatchCell {
+                    env: env.clone(),
+                    seed,
+                    kind: kind.clone(),
+                };
+                cell.validate().map_err(gen_err)?;
+                let mut deps = Vec::new();
+                for b in cell.behavioral_needs() {
+                    let hash = b.hash().map_err(gen_err)?;
+                    let id = format!("behavioral/{env}/seed{}/{}", b.seed, &hash[..12]);
+                    let index = match cells.iter().position(|c| c.id == id) {
+                        Some(i) => i,
+                        None => {
+                            cells.push(Cell {
+                                id,
+                                done_marker: layout.cache.behavioral_paths(&b).map_err(gen_err)?.0,
+                                lock: layout.cache_lock(&hash),
+                                work: Work::Behavioral(b),
+                                deps: Vec::new(),
+                            });
+                            cells.len() - 1
+                        }
+                    };
+                    deps.push(index);
+                }
+                batch_index.push((env.clone(), kind.name(), seed, cell, deps));
+            }
+        }
+    }
+    let mut batch_cells = Vec::new();
+    for (env, kind, seed, cell, deps) in batch_index {
+        let hash = cell.hash().map_err(gen_err)?;
+        cells.push(Cell {
+            id: format!("batch/{env}/{kind}/seed{seed}"),
+            done_marker: layout.cache.batch_path(&cell).map_err(gen_err)?,
+            lock: layout.cache_lock(&format!("batch-{hash}")),
+            work: Work::Batch(cell),
+            deps,
+        });
+        batch_cells.push(cells.len() - 1);
+    }
+    for &b in &batch_cells {
+        let Work::Batch(batch) = cells[b].work.clone() else {
+            unreachable!("a batch cell")
+        };
+        for agent in &spec.agents {
+            let id = format!(
+                "run/{}/{}/{}/seed{}",
+                batch.env,
+                batch.kind.name(),
+                slug(&agent.label),
+                batch.seed
+            );
+            let run = RunConfig {
+                env: batch.env.clone(),
+                batch_kind: batch.kind.name().to_string(),
+                batch: layout.cache.batch_path(&batch).map_err(gen_err)?,
+                label: agent.label.clone(),
+                agent: agent.config.clone(),
+                seed: batch.seed,
+                iterations: spec.iterations,
+                eval: spec.eval.clone(),
+            };
+            let status = layout.cells_dir().join(id.replace('/', "__"));
+            cells.push(Cell {
+                id,
+                work: Work::Run(Box::new(run)),
+                deps: vec![b],
+                done_marker: status.with_extension("done"),
+                lock: status.with_extension("lock"),
+            });
+        }
+    }
+    Ok(cells)
+}
+
+/// Whether a cell is done.
+pub fn is_done(cell: &Cell) -> bool {
+    match &cell.work {
+        Work::Behavioral(_) => {
+            cell.done_marker.is_file() && cell.done_marker.with_extension("policy").is_file()
+        }
+        _ => cell.done_marker.is_file(),
+    }
+}
+
+/// The failure marker of a cell (next to its lock).
+pub fn failed_marker(cell: &Cell) -> PathBuf {
+    cell.lock.with_extension("failed")
+}
+
+/// What a cell's kind is called in plans.
+pub fn kind(cell: &Cell) -> &'static str {
+    match cell.work {
+        Work::Behavioral(_) => "behavioral",
+        Work::Batch(_) => "batch",
+        Work::Run(_) => "run",
+    }
+}
+
+/// The batch type of a batch cell, for `final` batches noted as the paper does.
+pub fn describe(cell: &Cell) -> String {
+    match &cell.work {
+        Work::Behavioral(b) => format!(
+            "{} steps, noise {}",
+            b.config.steps, b.config.exploration_noise
+        ),
+        Work::Batch(b) => match &b.kind {
+            BatchKind::Random { transitions }
+            | BatchKind::Imitation { transitions, .. }
+            | BatchKind::Imperfect { transitions, .. } => {
+                format!("{transitions} transitions")
+            }
+            BatchKind::Final { behavioral } | BatchKind::Concurrent { behavioral } => {
+                format!("the behavioural buffer ({} steps)", behavioral.steps)
+            }
+        },
+        Work::Run(r) => format!(
+            "{} on {}, {} iterations",
+            r.label, r.batch_kind, r.iterations
+        ),
+    }
+}

@@ -1,0 +1,356 @@
+//! `batchrl run`, `plan`, `batch SPEC`, `inspect`, `plot`.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+
+use batch_gen::Cache;
+use clap::Args;
+
+use crate::cells::{self, Cell, Layout, Work};
+use crate::error::CliError;
+use crate::progress::Bars;
+use crate::spec::{self, Spec};
+use crate::sweep::{self, Shard};
+
+/// Where and how a spec runs.
+#[derive(Args, Clone)]
+pub struct Target {
+    /// The experiment spec (TOML).
+    pub spec: PathBuf,
+    /// The scale: `paper` (the spec's own values) or one the spec defines (e.g. smoke, quick).
+    #[arg(long, default_value = "paper")]
+    pub scale: String,
+    /// Results directory (default: results/<spec name>/<scale>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The shared batch cache (default: results/.batches).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+}
+
+/// `batchrl run` options.
+#[derive(Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub target: Target,
+    /// Cells to run at once, one thread each (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Only these seeds (comma-separated), e.g. --seeds 0,1.
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
+    /// Only the cells whose index ≡ I (mod N): --shard I/N (for Slurm arrays).
+    #[arg(long)]
+    pub shard: Option<String>,
+}
+
+/// `batchrl plan` options.
+#[derive(Args)]
+pub struct PlanArgs {
+    #[command(flatten)]
+    pub target: Target,
+    /// Print an sbatch array script that runs the sweep over N shards instead.
+    #[arg(long)]
+    pub slurm: bool,
+    /// Array tasks of the --slurm script.
+    #[arg(long, default_value_t = 8)]
+    pub shards: usize,
+}
+
+fn resolve(target: &Target, seeds: &[u64]) -> Result<(Spec, Layout), CliError> {
+    let mut spec = spec::load(&target.spec, &target.scale)?;
+    if !seeds.is_empty() {
+        if let Some(bad) = seeds.iter().find(|s| !spec.seeds.contains(s)) {
+            return Err(CliError::BadInput(format!(
+                "--seeds: seed {bad} is not one of the spec's seeds at scale {} ({:?})",
+                spec.scale, spec.seeds
+            )));
+        }
+        spec.seeds.retain(|s| seeds.contains(s));
+    }
+    let out = target
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("results").join(&spec.name).join(&spec.scale));
+    let cache = Cache::new(
+        target
+            .cache
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results").join(".batches")),
+    );
+    Ok((spec, Layout { out, cache }))
+}
+
+/// Writes `plan.json`: every cell with its kind, dependencies and status (atomically).
+fn write_plan(spec: &Spec, layout: &Layout, cells: &[Cell]) -> Result<(), CliError> {
+    let list: Vec<serde_json::Value> = cells
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            serde_json::json!({
+                "index": i,
+                "id": c.id,
+                "kind": cells::kind(c),
+                "deps": c.deps.iter().map(|&d| cells[d].id.clone()).collect::<Vec<_>>(),
+                "status": sweep::status(c),
+                "what": cells::describe(c),
+            })
+        })
+        .collect();
+    let plan = serde_json::json!({
+        "spec": spec.name,
+        "scale": spec.scale,
+        "spec_file": spec.path.display().to_string(),
+        "description": spec.description,
+        "cells": list,
+    });
+    let io = |e: std::io::Error| CliError::Failed(format!("{}: {e}", layout.out.display()));
+    std::fs::create_dir_all(&layout.out).map_err(io)?;
+    let path = layout.out.join("plan.json");
+    let tmp = layout
+        .out
+        .join(format!("plan.json.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, serde_json::to_string_pretty(&plan).expect("JSON")).map_err(io)?;
+    std::fs::rename(&tmp, &path).map_err(io)
+}
+
+fn stop_flag() -> Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        let handler_flag = flag.clone();
+        let _ = ctrlc::set_handler(move || {
+            if handler_flag.swap(true, Ordering::SeqCst) {
+                eprintln!("\nbatchrl: interrupted again, exiting now (the last checkpoints resume the runs)");
+                std::process::exit(1);
+            }
+            eprintln!("\nbatchrl: stopping: running cells checkpoint and close their logs (Ctrl-C again to quit at once)");
+        });
+        flag
+    })
+    .clone()
+}
+
+/// `batchrl run`.
+pub fn run(args: RunArgs) -> Result<(), CliError> {
+    let (spec, layout) = resolve(&args.target, &args.seeds)?;
+    let shard = args
+        .shard
+        .as_deref()
+        .map(Shard::parse)
+        .transpose()
+        .map_err(CliError::BadInput)?;
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 {
+        return Err(CliError::BadInput("--jobs must be at least 1".into()));
+    }
+    let cells = cells::expand(&spec, &layout)?;
+    // A new run retries what failed before.
+    for (i, c) in cells.iter().enumerate() {
+        if shard.is_none_or(|s| i % s.count == s.index) {
+            let _ = std::fs::remove_file(cells::failed_marker(c));
+        }
+    }
+    write_plan(&spec, &layout, &cells)?;
+    let todo = cells.iter().filter(|c| !cells::is_done(c)).count();
+    eprintln!(
+        "batchrl: {} at scale {}: {} cells ({} to do) into {}{}",
+        spec.name,
+        spec.scale,
+        cells.len(),
+        todo,
+        layout.out.display(),
+        shard.map_or(String::new(), |s| format!(
+            ", shard {}/{}",
+            s.index, s.count
+        ))
+    );
+    let stop = stop_flag();
+    let bars = Bars::new();
+    let report = sweep::run(&cells, &layout, shard, jobs, &stop, &bars);
+    write_plan(&spec, &layout, &cells)?;
+    if report.interrupted {
+        return Err(CliError::Failed(format!(
+            "interrupted: {} cells finished; run the same command again to resume",
+            report.ran
+        )));
+    }
+    if !report.failed.is_empty() {
+        let list: Vec<String> = report
+            .failed
+            .iter()
+            .map(|(id, e)| format!("  {id}: {e}"))
+            .collect();
+        return Err(CliError::Failed(format!(
+            "{} cells failed:\n{}",
+            report.failed.len(),
+            list.join("\n")
+        )));
+    }
+    if cells.iter().all(cells::is_done) {
+        finish(&layout)?;
+    } else {
+        eprintln!("batchrl: this shard is done; the figures and summary follow when every cell is");
+    }
+    Ok(())
+}
+
+/// The sweep's summary and figures.
+fn finish(layout: &Layout) -> Result<(), CliError> {
+    let summary = eval::write_summary(&layout.out).map_err(|e| CliError::Failed(e.to_string()))?;
+    let figures =
+        eval::plot_results_default(&layout.out).map_err(|e| CliError::Failed(e.to_string()))?;
+    println!("{summary}");
+    for f in figures {
+        eprintln!("batchrl: figure {}", f.display());
+    }
+    eprintln!(
+        "batchrl: summary {}",
+        layout.out.join("summary.md").display()
+    );
+    Ok(())
+}
+
+/// `batchrl plan`.
+pub fn plan(args: PlanArgs) -> Result<(), CliError> {
+    let (spec, layout) = resolve(&args.target, &[])?;
+    let cells = cells::expand(&spec, &layout)?;
+    if args.slurm {
+        if args.shards == 0 {
+            return Err(CliError::BadInput("--shards must be at least 1".into()));
+        }
+        print!(
+            "{}",
+            slurm_script(&spec, &layout, &args.target, args.shards)?
+        );
+        return Ok(());
+    }
+    println!(
+        "{} at scale {}: {}",
+        spec.name, spec.scale, spec.description
+    );
+    println!(
+        "{:<6}{:<11}{:<9}{:<60}{}",
+        "cell", "kind", "status", "id", "needs"
+    );
+    for (i, c) in cells.iter().enumerate() {
+        let deps: Vec<String> = c.deps.iter().map(|d| d.to_string()).collect();
+        println!(
+            "{:<6}{:<11}{:<9}{:<60}{}",
+            i,
+            cells::kind(c),
+            sweep::status(c),
+            c.id,
+            deps.join(",")
+        );
+    }
+    let done = cells.iter().filter(|c| cells::is_done(c)).count();
+    println!(
+        "{} cells, {done} done; results in {}",
+        cells.len(),
+        layout.out.display()
+    );
+    Ok(())
+}
+
+fn absolute(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+fn slurm_script(
+    spec: &Spec,
+    layout: &Layout,
+    target: &Target,
+    shards: usize,
+) -> Result<String, CliError> {
+    let exe = std::env::current_exe()
+        .map_err(|e| CliError::Failed(format!("the batchrl binary's path: {e}")))?;
+    let out = absolute(&layout.out);
+    Ok(format!(
+        "#!/bin/bash\n\
+         # batchrl: {name} at scale {scale}, spread over {shards} array tasks sharing one results dir.\n\
+         # Each task runs the cells whose index ≡ its task id (mod {shards}), one at a time, waiting for\n\
+         # the batches they need; lock files keep two tasks from running one cell. Submit with: sbatch <this file>\n\
+         #SBATCH --job-name=batchrl-{name}-{scale}\n\
+         #SBATCH --array=0-{last}\n\
+         #SBATCH --cpus-per-task=1\n\
+         #SBATCH --output={out}/slurm/%A_%a.log\n\
+         set -euo pipefail\n\
+         mkdir -p {out}/slurm\n\
+         exec {exe} run {spec_file} --scale {scale} --out {out} --cache {cache} --jobs 1 --shard \"$SLURM_ARRAY_TASK_ID/{shards}\"\n",
+        name = spec.name,
+        scale = spec.scale,
+        last = shards - 1,
+        out = out.display(),
+        exe = exe.display(),
+        spec_file = absolute(&target.spec).display(),
+        cache = absolute(layout.cache.dir()).display(),
+    ))
+}
+
+/// `batchrl batch SPEC.toml`: the batches only.
+pub fn batches(target: &Target) -> Result<(), CliError> {
+    let (spec, layout) = resolve(target, &[])?;
+    let cells: Vec<Cell> = cells::expand(&spec, &layout)?;
+    let mut keep: Vec<Cell> = Vec::new();
+    let mut map = std::collections::HashMap::new();
+    for (i, c) in cells.iter().enumerate() {
+        if !matches!(c.work, Work::Run(_)) {
+            map.insert(i, keep.len());
+            let mut c = c.clone();
+            c.deps = c.deps.iter().map(|d| map[d]).collect();
+            keep.push(c);
+        }
+    }
+    let stop = stop_flag();
+    let bars = Bars::new();
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let report = sweep::run(&keep, &layout, None, jobs, &stop, &bars);
+    if report.interrupted {
+        return Err(CliError::Failed(
+            "interrupted; run the same command again to go on".into(),
+        ));
+    }
+    if !report.failed.is_empty() {
+        let list: Vec<String> = report
+            .failed
+            .iter()
+            .map(|(id, e)| format!("  {id}: {e}"))
+            .collect();
+        return Err(CliError::Failed(format!(
+            "{} cells failed:\n{}",
+            report.failed.len(),
+            list.join("\n")
+        )));
+    }
+    for c in keep.iter().filter(|c| matches!(c.work, Work::Batch(_))) {
+        println!("{:<40} {}", c.id, c.done_marker.display());
+    }
+    Ok(())
+}
+
+/// `batchrl inspect PATH`.
+pub fn inspect(path: &Path) -> Result<(), CliError> {
+    let text = eval::inspect(path).map_err(|e| CliError::BadInput(e.to_string()))?;
+    if path.is_dir() {
+        eval::write_summary(path).map_err(|e| CliError::BadInput(e.to_string()))?;
+    }
+    print!("{text}");
+    Ok(())
+}
+
+/// `batchrl plot DIR [--out F]`.
+pub fn plot(dir: &Path, out: Option<&Path>) -> Result<(), CliError> {
+    let written = match out {
+        Some(out) => eval::plot_results(dir, out),
+        None => eval::plot_results_default(dir),
+    }
+    .map_err(|e| CliError::BadInput(e.to_string()))?;
+    for f in written {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
