@@ -1,8 +1,11 @@
 # batchrl: every target sets MuJoCo up first (`make setup`, idempotent and fast when done).
 CARGO ?= cargo
 BATCHRL := target/release/batchrl
+SCALE ?= quick
+JOBS ?=
+JOBS_FLAG := $(if $(JOBS),--jobs $(JOBS),)
 
-.PHONY: setup build test run bench lint fmt clean
+.PHONY: setup build test run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures
 
 ## setup: download the PyPI wheel mujoco==3.17.0, check it, extract libmujoco into .mujoco/lib
 setup:
@@ -16,19 +19,28 @@ build: setup
 test: build
 	$(CARGO) test --release --locked --workspace
 
-## run: the quickstart
+## run: the quickstart: BCQ vs DDPG on a random Pendulum batch, with a figure and a summary
 run: build
-	@mkdir -p results/quickstart
-	$(BATCHRL) env list
-	$(BATCHRL) env rollout --env Hopper-v1 --seed 0 --steps 1000 --policy random --out results/quickstart/hopper-random.csv
-	@echo "quickstart: one Hopper-v1 episode under a random policy is in results/quickstart/hopper-random.csv"
+	$(BATCHRL) run experiments/quickstart.toml $(JOBS_FLAG)
 
-## bench: throughput tables (env steps/s against raw MuJoCo; network GFLOP/s against the sgemm peak)
+## fig1 ... fig6: run a figure's spec at SCALE (smoke, quick or paper; default quick) and draw it
+fig1 fig2 fig4 fig5 fig6: build
+	$(BATCHRL) run experiments/$@.toml --scale $(SCALE) $(JOBS_FLAG)
+
+## toy: the tabular experiments (Figure 3 MDP, Theorem 4), printed and saved
+toy: build
+	@mkdir -p results/toy
+	$(BATCHRL) toy | tee results/toy/report.txt
+
+figures: fig1 fig2 fig4 fig5 fig6 toy
+
+## bench: throughput tables (env steps/s against raw MuJoCo; GFLOP/s against the sgemm peak; agent iterations/s)
 bench: build
 	$(BATCHRL) bench env
 	$(BATCHRL) bench nn
+	$(BATCHRL) bench agent
 
-## lint: formatting and clippy, as CI would want them
+## lint: formatting and clippy
 lint: setup
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --release --locked --workspace --all-targets -- -D warnings

@@ -452,6 +452,8 @@ impl RunLog {
     /// messages of the readable prefix whose iteration is at most
     /// `through_iteration` (with their original times), then continues it:
     /// for a run resumed from a checkpoint taken at that iteration.
+    /// `/behavioral/return` messages are kept whatever their iteration: a run
+    /// logs the batch's whole behavioural curve when it starts, not as it goes.
     /// The copy is written beside the file and renamed over it once flushed.
     pub fn resume(path: &Path, meta: &RunMeta, through_iteration: u64) -> Result<Self, LogError> {
         let old = RunLogReader::open(path)?;
@@ -462,7 +464,7 @@ impl RunLog {
                 .ok()
                 .and_then(|v| v.get("iteration").and_then(Value::as_u64))
                 .unwrap_or(0);
-            if iteration <= through_iteration {
+            if iteration <= through_iteration || topic == BehavioralReturn::TOPIC {
                 log.write_raw(&topic, sequence, log_time, &data)?;
             }
         }

@@ -57,6 +57,11 @@ pub struct Status {
     pub total: u64,
     /// The last evaluation's mean return.
     pub last_return: Option<f64>,
+    /// Wall seconds spent in evaluations (returns, value estimates, Monte
+    /// Carlo rollouts) in this process.
+    pub eval_seconds: f64,
+    /// Wall seconds of the whole run in this process.
+    pub wall_seconds: f64,
 }
 
 /// Errors of a run.
@@ -205,6 +210,8 @@ pub fn execute(
     };
 
     let b = batch.buffer();
+    let started = std::time::Instant::now();
+    let mut eval_seconds = 0.0;
     for i in start + 1..=total {
         if stop.load(Ordering::Relaxed) {
             log.flush()?;
@@ -235,6 +242,7 @@ pub fn execute(
             })?;
             loss_sums.clear();
         }
+        let eval_started = std::time::Instant::now();
         if i % cfg.value_every == 0 {
             log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, i))?;
         }
@@ -251,10 +259,13 @@ pub fn execute(
                 save_checkpoint(agent.as_ref(), &evaluator, last_return, checkpoint_path)?;
             }
         }
+        eval_seconds += eval_started.elapsed().as_secs_f64();
         on_status(Status {
             iteration: i,
             total,
             last_return,
+            eval_seconds,
+            wall_seconds: started.elapsed().as_secs_f64(),
         });
     }
     log.finish()?;

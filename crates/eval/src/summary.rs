@@ -195,9 +195,10 @@ impl CellRuns {
 pub struct Results {
     /// The results dir.
     pub dir: PathBuf,
-    /// Spec name (the name of the dir's parent, `results/<spec>/<scale>`).
+    /// Spec name (from the dir's `plan.json`, else the name of the dir's
+    /// parent, `results/<spec>/<scale>`).
     pub spec: String,
-    /// Scale name (the dir's own name).
+    /// Scale name (from `plan.json`, else the dir's own name).
     pub scale: String,
     /// Cells, envs alphabetically, batches in the paper's order.
     pub cells: Vec<CellRuns>,
@@ -282,9 +283,19 @@ pub fn load_results(dir: &Path) -> Result<Results, SummaryError> {
         (a.env.as_str(), order_key(&BATCH_ORDER, &a.batch))
             .cmp(&(b.env.as_str(), order_key(&BATCH_ORDER, &b.batch)))
     });
+    // A sweep's dir names its spec and scale in `plan.json` (the dir itself
+    // may be any `--out`); otherwise the layout `results/<spec>/<scale>` does.
+    let plan: Option<serde_json::Value> = std::fs::read(dir.join("plan.json"))
+        .ok()
+        .and_then(|bytes| serde_json::from_slice(&bytes).ok());
+    let planned = |key: &str| {
+        plan.as_ref()
+            .and_then(|p| p.get(key)?.as_str().map(String::from))
+            .filter(|v| !v.is_empty())
+    };
     Ok(Results {
-        spec: dir_name(abs.parent()),
-        scale: dir_name(Some(&abs)),
+        spec: planned("spec").unwrap_or_else(|| dir_name(abs.parent())),
+        scale: planned("scale").unwrap_or_else(|| dir_name(Some(&abs))),
         dir: dir.to_owned(),
         cells,
     })

@@ -115,6 +115,7 @@ impl<T: Float> Adam<T> {
     /// # Panics
     /// If `net` does not have the layout this state was created for.
     pub fn step(&mut self, net: &mut impl Parameters<T>) {
+        let _flush = crate::denormal::FlushSubnormals::new();
         assert_eq!(
             net.num_tensors(),
             self.m.len(),

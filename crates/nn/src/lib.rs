@@ -48,6 +48,7 @@ mod activation;
 mod adam;
 pub mod bench;
 mod checkpoint;
+mod denormal;
 mod ensemble;
 mod error;
 mod float;

@@ -218,6 +218,7 @@ impl<T: Float> Mlp<T> {
     /// # Panics
     /// If the number, widths or row counts of the inputs are wrong.
     pub fn forward(&mut self, inputs: &[&Matrix<T>]) -> &Matrix<T> {
+        let _flush = crate::denormal::FlushSubnormals::new();
         assert_eq!(
             inputs.len(),
             self.input_widths.len(),
@@ -264,6 +265,7 @@ impl<T: Float> Mlp<T> {
     /// # Panics
     /// If `dy` does not have the shape of the last output.
     pub fn backward(&mut self, dy: &Matrix<T>) -> &[Matrix<T>] {
+        let _flush = crate::denormal::FlushSubnormals::new();
         let last = self.layers.len() - 1;
         assert_eq!(
             dy.shape(),

@@ -48,6 +48,7 @@ pub fn polyak_update<T: Float>(
     source: &impl Parameters<T>,
     tau: f64,
 ) {
+    let _flush = crate::denormal::FlushSubnormals::new();
     assert_same_layout(target, source);
     let tau_t = T::from_f64(tau);
     let keep = T::from_f64(1.0 - tau);

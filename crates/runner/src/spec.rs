@@ -14,8 +14,8 @@ use toml::Spanned;
 use crate::error::CliError;
 
 /// The default seeds: the paper's five.
-fn default_seeds() -> Vec<u64> {
-    vec![0, 1, 2, 3, 4]
+fn default_seeds() -> Spanned<Vec<u64>> {
+    Spanned::new(0..0, vec![0, 1, 2, 3, 4])
 }
 
 fn default_iterations() -> Spanned<u64> {
@@ -33,7 +33,7 @@ struct SpecFile {
     batches: Vec<Spanned<String>>,
     agents: Vec<AgentEntry>,
     #[serde(default = "default_seeds")]
-    seeds: Vec<u64>,
+    seeds: Spanned<Vec<u64>>,
     #[serde(default = "default_iterations")]
     iterations: Spanned<u64>,
     #[serde(default)]
@@ -67,7 +67,7 @@ struct ScaleFile {
     #[serde(default)]
     batches: Option<Vec<Spanned<String>>>,
     #[serde(default)]
-    seeds: Option<Vec<u64>>,
+    seeds: Option<Spanned<Vec<u64>>>,
     #[serde(default)]
     iterations: Option<Spanned<u64>>,
     #[serde(default)]
@@ -187,7 +187,30 @@ fn read(path: &Path) -> Result<(String, SpecFile), CliError> {
             .span()
             .map(|s| position(&text, s.start))
             .unwrap_or_default();
-        CliError::BadInput(format!("{}{at}: {}", path.display(), e.message().trim()))
+        // The key path (e.g. `iterations`, `eval.every`) is only shown by the
+        // error's Display, and only when it has no input to quote.
+        let mut bare = e.clone();
+        bare.set_input(None);
+        let key = bare
+            .to_string()
+            .lines()
+            .find_map(|l| {
+                l.strip_prefix("in `")?
+                    .strip_suffix('`')
+                    .map(|k| format!("{k}: "))
+            })
+            .or_else(|| {
+                // A syntax error (e.g. `duplicate key`): quote the text it points at.
+                let quoted = text.get(e.span()?)?.trim();
+                (!quoted.is_empty() && !quoted.contains('\n') && quoted.len() <= 40)
+                    .then(|| format!("`{quoted}`: "))
+            })
+            .unwrap_or_default();
+        CliError::BadInput(format!(
+            "{}{at}: {key}{}",
+            path.display(),
+            e.message().trim()
+        ))
     })?;
     Ok((text, file))
 }
@@ -281,8 +304,8 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
     let seeds = overrides
         .and_then(|o| o.seeds.clone())
         .unwrap_or_else(|| file.seeds.clone());
-    if seeds.is_empty() {
-        return Err(ctx.err(0..0, "seeds", "lists no seed"));
+    if seeds.get_ref().is_empty() {
+        return Err(ctx.err(seeds.span(), "seeds", "lists no seed"));
     }
     let iterations = overrides
         .and_then(|o| o.iterations.clone())
@@ -308,13 +331,13 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         })?;
         batches.push(resolve_batch(&ctx, kind, &params)?);
     }
-    let max_seed = *seeds.iter().max().expect("seeds are not empty");
+    let max_seed = *seeds.get_ref().iter().max().expect("seeds are not empty");
     for kind in &batches {
         if let BatchKind::Imitation { expert, .. } | BatchKind::Imperfect { expert, .. } = kind
             && max_seed >= expert.experts
         {
             return Err(ctx.err(
-                0..0,
+                seeds.span(),
                 "seeds",
                 format!(
                     "seed {max_seed} needs expert {max_seed}, but batch.expert.experts is {}",
@@ -375,7 +398,7 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         envs: envs.into_iter().map(Spanned::into_inner).collect(),
         batches,
         agents,
-        seeds,
+        seeds: seeds.into_inner(),
         iterations: iterations.into_inner(),
         eval,
     })

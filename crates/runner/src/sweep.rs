@@ -102,6 +102,20 @@ fn claim(lock: &Path) -> bool {
     false
 }
 
+/// Claims an unfinished cell. The cell is checked again once its lock is
+/// held: another process may have finished it (done marker written, then lock
+/// removed) between the caller's check and the claim.
+fn claim_undone(cell: &Cell) -> bool {
+    if !claim(&cell.lock) {
+        return false;
+    }
+    if is_done(cell) {
+        let _ = std::fs::remove_file(&cell.lock);
+        return false;
+    }
+    true
+}
+
 /// What a sweep did.
 #[derive(Debug, Default)]
 pub struct Report {
@@ -141,7 +155,7 @@ pub fn run(
                             && !is_done(c)
                             && !failed_marker(c).is_file()
                             && c.deps.iter().all(|&d| is_done(&cells[d]))
-                            && claim(&c.lock)
+                            && claim_undone(c)
                     });
                     let Some(i) = next else { break };
                     running.push(i);
@@ -223,7 +237,9 @@ fn run_cell(cell: &Cell, layout: &Layout, stop: &AtomicBool, bars: &Bars) -> Res
                 config.env, config.batch_kind, config.label, config.seed
             );
             let task = bars.task(&name, 0, "it");
+            let mut eval_share = 0.0;
             let outcome = execute(config, &log, &ckpt, stop, &mut |s| {
+                eval_share = s.eval_seconds / s.wall_seconds.max(1e-9);
                 if s.iteration == 1 || s.iteration % 100 == 0 || s.iteration == s.total {
                     task.set_length(s.total);
                     task.set(s.iteration);
