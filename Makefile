@@ -5,7 +5,7 @@ SCALE ?= quick
 JOBS ?=
 JOBS_FLAG := $(if $(JOBS),--jobs $(JOBS),)
 
-.PHONY: setup build test run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures
+.PHONY: setup build test run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures slurm-check
 
 ## setup: download the PyPI wheel mujoco==3.17.0, check it, extract libmujoco into .mujoco/lib
 setup:
@@ -33,6 +33,10 @@ toy: build
 	$(BATCHRL) toy | tee results/toy/report.txt
 
 figures: fig1 fig2 fig4 fig5 fig6 toy
+
+## slurm-check: a one-node Slurm cluster on this machine runs a smoke sweep from `batchrl plan --slurm`
+slurm-check: build
+	scripts/slurm-check.sh
 
 ## bench: throughput tables (env steps/s against raw MuJoCo; GFLOP/s against the sgemm peak; agent iterations/s)
 bench: build

@@ -36,3 +36,17 @@ pub fn temp_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("a temp dir");
     dir
 }
+
+/// A spec fixture of `tests/specs/`.
+pub fn spec_path(name: &str) -> PathBuf {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("specs")
+        .join(name);
+    assert!(path.is_file(), "{} is missing", path.display());
+    path
+}
+
+/// A path as an argument.
+pub fn arg(path: &std::path::Path) -> &str {
+    path.to_str().expect("a UTF-8 path")
+}

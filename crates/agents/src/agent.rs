@@ -179,6 +179,14 @@ pub enum AgentError {
     /// A checkpoint could not be read or does not fit this agent.
     #[error("checkpoint: {0}")]
     Checkpoint(#[from] CheckpointError),
+    /// A setting of the wrong type or an unknown one.
+    #[error("{agent}: {message}")]
+    Settings {
+        /// The algorithm.
+        agent: String,
+        /// serde's message (names the key).
+        message: String,
+    },
     /// No agent has this name.
     #[error("unknown agent '{name}' (known: {known})")]
     Unknown {

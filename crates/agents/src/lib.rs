@@ -27,5 +27,5 @@ pub use ddpg::{Ddpg, DdpgConfig};
 pub use dqn::{Dqn, DqnConfig};
 pub use ensemble::{Ensemble, EnsembleConfig};
 pub use nets::HIDDEN;
-pub use registry::{AGENT_NAMES, make_default};
+pub use registry::{AGENT_NAMES, AgentConfig, make_default};
 pub use vae_bc::{VaeBc, VaeBcConfig};

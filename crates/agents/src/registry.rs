@@ -11,25 +11,116 @@ use crate::vae_bc::{VaeBc, VaeBcConfig};
 /// The deep agents by name, in the paper's order.
 pub const AGENT_NAMES: &[&str] = &["BCQ", "DDPG", "DQN", "BC", "VAE-BC", "Ensemble"];
 
+/// An algorithm with its typed configuration, as an experiment spec names it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(tag = "algo", content = "config")]
+pub enum AgentConfig {
+    /// BCQ.
+    #[serde(rename = "BCQ")]
+    Bcq(BcqConfig),
+    /// DDPG.
+    #[serde(rename = "DDPG")]
+    Ddpg(DdpgConfig),
+    /// Discretised DQN.
+    #[serde(rename = "DQN")]
+    Dqn(DqnConfig),
+    /// Behavioural cloning.
+    #[serde(rename = "BC")]
+    Bc(BcConfig),
+    /// VAE behavioural cloning.
+    #[serde(rename = "VAE-BC")]
+    VaeBc(VaeBcConfig),
+    /// Uncertainty ensemble.
+    #[serde(rename = "Ensemble")]
+    Ensemble(EnsembleConfig),
+}
+
+impl AgentConfig {
+    /// Parses the settings of algorithm `algo` from `settings` (a table whose
+    /// keys are the algorithm's config fields; unknown keys are errors), then
+    /// validates them.
+    ///
+    /// # Errors
+    /// [`AgentError::Unknown`] for an unknown algorithm, [`AgentError::Settings`]
+    /// for an unknown key or a value of the wrong type, [`AgentError::Config`]
+    /// for an impossible value.
+    pub fn parse(algo: &str, settings: serde_json::Value) -> Result<Self, AgentError> {
+        fn typed<T: serde::de::DeserializeOwned>(
+            algo: &str,
+            v: serde_json::Value,
+        ) -> Result<T, AgentError> {
+            serde_json::from_value(v).map_err(|e| AgentError::Settings {
+                agent: algo.to_string(),
+                message: e.to_string(),
+            })
+        }
+        let config = match algo {
+            "BCQ" => AgentConfig::Bcq(typed(algo, settings)?),
+            "DDPG" => AgentConfig::Ddpg(typed(algo, settings)?),
+            "DQN" => AgentConfig::Dqn(typed(algo, settings)?),
+            "BC" => AgentConfig::Bc(typed(algo, settings)?),
+            "VAE-BC" => AgentConfig::VaeBc(typed(algo, settings)?),
+            "Ensemble" => AgentConfig::Ensemble(typed(algo, settings)?),
+            _ => {
+                return Err(AgentError::Unknown {
+                    name: algo.to_string(),
+                    known: AGENT_NAMES.join(", "),
+                });
+            }
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks every value.
+    ///
+    /// # Errors
+    /// [`AgentError::Config`] naming the first impossible value.
+    pub fn validate(&self) -> Result<(), AgentError> {
+        match self {
+            AgentConfig::Bcq(c) => c.validate(),
+            AgentConfig::Ddpg(c) => c.validate(),
+            AgentConfig::Dqn(c) => c.validate(),
+            AgentConfig::Bc(c) => c.validate(),
+            AgentConfig::VaeBc(c) => c.validate(),
+            AgentConfig::Ensemble(c) => c.validate(),
+        }
+    }
+
+    /// The algorithm's name.
+    pub fn algo(&self) -> &'static str {
+        match self {
+            AgentConfig::Bcq(_) => "BCQ",
+            AgentConfig::Ddpg(_) => "DDPG",
+            AgentConfig::Dqn(_) => "DQN",
+            AgentConfig::Bc(_) => "BC",
+            AgentConfig::VaeBc(_) => "VAE-BC",
+            AgentConfig::Ensemble(_) => "Ensemble",
+        }
+    }
+
+    /// A freshly initialised agent.
+    ///
+    /// # Errors
+    /// If the configuration is invalid.
+    pub fn build(&self, dims: Dims, seed: u64) -> Result<Box<dyn Agent>, AgentError> {
+        Ok(match self.clone() {
+            AgentConfig::Bcq(c) => Box::new(Bcq::new(c, dims, seed)?),
+            AgentConfig::Ddpg(c) => Box::new(Ddpg::new(c, dims, seed)?),
+            AgentConfig::Dqn(c) => Box::new(Dqn::new(c, dims, seed)?),
+            AgentConfig::Bc(c) => Box::new(Bc::new(c, dims, seed)?),
+            AgentConfig::VaeBc(c) => Box::new(VaeBc::new(c, dims, seed)?),
+            AgentConfig::Ensemble(c) => Box::new(Ensemble::new(c, dims, seed)?),
+        })
+    }
+}
+
 /// The agent `name` with its default configuration (the ensemble with N = 4).
 ///
 /// # Errors
 /// [`AgentError::Unknown`] for an unknown name.
 pub fn make_default(name: &str, dims: Dims, seed: u64) -> Result<Box<dyn Agent>, AgentError> {
-    Ok(match name {
-        "BCQ" => Box::new(Bcq::new(BcqConfig::default(), dims, seed)?),
-        "DDPG" => Box::new(Ddpg::new(DdpgConfig::default(), dims, seed)?),
-        "DQN" => Box::new(Dqn::new(DqnConfig::default(), dims, seed)?),
-        "BC" => Box::new(Bc::new(BcConfig::default(), dims, seed)?),
-        "VAE-BC" => Box::new(VaeBc::new(VaeBcConfig::default(), dims, seed)?),
-        "Ensemble" => Box::new(Ensemble::new(EnsembleConfig::default(), dims, seed)?),
-        _ => {
-            return Err(AgentError::Unknown {
-                name: name.to_string(),
-                known: AGENT_NAMES.join(", "),
-            });
-        }
-    })
+    AgentConfig::parse(name, serde_json::json!({}))?.build(dims, seed)
 }
 
 #[cfg(test)]

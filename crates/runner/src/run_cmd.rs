@@ -233,8 +233,8 @@ pub fn plan(args: PlanArgs) -> Result<(), CliError> {
         spec.name, spec.scale, spec.description
     );
     println!(
-        "{:<6}{:<11}{:<9}{:<60}{}",
-        "cell", "kind", "status", "id", "needs"
+        "{:<6}{:<11}{:<9}{:<60}needs",
+        "cell", "kind", "status", "id"
     );
     for (i, c) in cells.iter().enumerate() {
         let deps: Vec<String> = c.deps.iter().map(|d| d.to_string()).collect();
@@ -269,11 +269,15 @@ fn slurm_script(
     let exe = std::env::current_exe()
         .map_err(|e| CliError::Failed(format!("the batchrl binary's path: {e}")))?;
     let out = absolute(&layout.out);
+    // Slurm opens the tasks' log files before they start: the directory must exist.
+    std::fs::create_dir_all(out.join("slurm"))
+        .map_err(|e| CliError::BadInput(format!("{}: {e}", out.join("slurm").display())))?;
     Ok(format!(
         "#!/bin/bash\n\
          # batchrl: {name} at scale {scale}, spread over {shards} array tasks sharing one results dir.\n\
          # Each task runs the cells whose index ≡ its task id (mod {shards}), one at a time, waiting for\n\
          # the batches they need; lock files keep two tasks from running one cell. Submit with: sbatch <this file>\n\
+         # (batchrl plan --slurm created {out}/slurm for the tasks' logs.)\n\
          #SBATCH --job-name=batchrl-{name}-{scale}\n\
          #SBATCH --array=0-{last}\n\
          #SBATCH --cpus-per-task=1\n\
