@@ -27,10 +27,10 @@ run: build
 fig1 fig2 fig4 fig5 fig6: build
 	$(BATCHRL) run experiments/$@.toml --scale $(SCALE) $(JOBS_FLAG)
 
-## toy: the tabular experiments (Figure 3 MDP, Theorem 4), printed and saved
+## toy: the tabular experiments (Figure 3 MDP, Theorem 4) at SCALE, printed and saved to results/toy/SCALE/report.txt
 toy: build
 	@mkdir -p results/toy
-	$(BATCHRL) toy | tee results/toy/report.txt
+	$(BATCHRL) toy --spec experiments/toy.toml --scale $(SCALE) --out results/toy/$(SCALE)/report.txt
 
 figures: fig1 fig2 fig4 fig5 fig6 toy
 

@@ -32,3 +32,28 @@ fn toy_prints_the_closed_forms_and_theorem_4() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("γ"));
 }
+
+#[test]
+fn toy_reads_its_spec_and_scale() {
+    let spec = e2e::spec_path("../../experiments/toy.toml");
+    let out = e2e::temp_dir("toy").join("report.txt");
+    let o = batchrl(&[
+        "toy",
+        "--spec",
+        spec.to_str().unwrap(),
+        "--scale",
+        "smoke",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = String::from_utf8(o.stdout).unwrap();
+    assert!(
+        report.contains("10 random deterministic MDPs"),
+        "the smoke scale's 10 MDPs: {report}"
+    );
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), report);
+    let o = batchrl(&["toy", "--spec", spec.to_str().unwrap(), "--scale", "huge"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("scale 'huge'"));
+}

@@ -13,6 +13,7 @@ mod progress;
 mod run_cmd;
 mod spec;
 mod sweep;
+mod toy_cmd;
 
 use std::process::ExitCode;
 
@@ -59,12 +60,21 @@ enum Command {
     /// The tabular experiments: KBRL, BCQL and Q-learning on the Figure 3 MDP,
     /// and BCQL against the batch-constrained optimum (Theorem 4) on random MDPs.
     Toy {
-        /// Discount factor γ, in [0, 1).
-        #[arg(long, default_value_t = 0.99)]
-        gamma: f64,
-        /// Seed of the random MDPs and batches.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
+        /// Discount factor γ, in [0, 1) (default 0.99, or the spec's).
+        #[arg(long)]
+        gamma: Option<f64>,
+        /// Seed of the random MDPs and batches (default 0, or the spec's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// A toy spec (experiments/toy.toml) giving the settings.
+        #[arg(long)]
+        spec: Option<PathBuf>,
+        /// The spec's scale.
+        #[arg(long, default_value = "paper")]
+        scale: String,
+        /// Also write the report to this file.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -117,9 +127,13 @@ fn main() -> ExitCode {
             "batch: give a spec (batchrl batch SPEC.toml) or a subcommand (info, export)".into(),
         )),
         Command::Bench(cmd) => bench_cmd::run(cmd),
-        Command::Toy { gamma, seed } => agents::tabular::toy_report(gamma, seed)
-            .map(|report| print!("{report}"))
-            .map_err(|e| error::CliError::BadInput(format!("toy: {e}"))),
+        Command::Toy {
+            gamma,
+            seed,
+            spec,
+            scale,
+            out,
+        } => toy_cmd::run(spec.as_deref(), &scale, gamma, seed, out.as_ref()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
