@@ -282,36 +282,49 @@ pub(crate) fn rngs(seed: u64) -> (AgentRng, AgentRng, AgentRng) {
     (stream(0), stream(1), stream(2))
 }
 
+/// A generator's exact position as text: `seed-hex:stream:word-position`.
+pub fn encode_rng(rng: &AgentRng) -> String {
+    let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+    format!("{seed}:{}:{}", rng.get_stream(), rng.get_word_pos())
+}
+
+/// The generator [`encode_rng`] wrote, or `None` for malformed text.
+pub fn decode_rng(text: &str) -> Option<AgentRng> {
+    let mut parts = text.split(':');
+    let (seed_hex, stream, pos) = (parts.next()?, parts.next()?, parts.next()?);
+    if seed_hex.len() != 64 || parts.next().is_some() {
+        return None;
+    }
+    let mut seed = [0u8; 32];
+    for (i, b) in seed.iter_mut().enumerate() {
+        *b = u8::from_str_radix(seed_hex.get(2 * i..2 * i + 2)?, 16).ok()?;
+    }
+    let mut rng = AgentRng::from_seed(seed);
+    rng.set_stream(stream.parse().ok()?);
+    rng.set_word_pos(pos.parse().ok()?);
+    Some(rng)
+}
+
 /// Stores a generator's position in checkpoint metadata under `key`.
 pub(crate) fn save_rng(ckpt: &mut Checkpoint, key: &str, rng: &AgentRng) {
-    let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
-    ckpt.set_metadata(
-        key,
-        format!("{seed}:{}:{}", rng.get_stream(), rng.get_word_pos()),
-    );
+    ckpt.set_metadata(key, encode_rng(rng));
 }
 
 /// Restores a generator saved by [`save_rng`].
 pub(crate) fn load_rng(ckpt: &Checkpoint, key: &str) -> Result<AgentRng, AgentError> {
-    let bad = || AgentError::Mismatch(format!("generator state '{key}' missing or malformed"));
-    let text = ckpt.metadata(key).ok_or_else(bad)?;
-    let mut parts = text.split(':');
-    let (seed_hex, stream, pos) = (
-        parts.next().ok_or_else(bad)?,
-        parts.next().ok_or_else(bad)?,
-        parts.next().ok_or_else(bad)?,
-    );
-    if seed_hex.len() != 64 || parts.next().is_some() {
-        return Err(bad());
-    }
-    let mut seed = [0u8; 32];
-    for (i, b) in seed.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&seed_hex[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
-    }
-    let mut rng = AgentRng::from_seed(seed);
-    rng.set_stream(stream.parse().map_err(|_| bad())?);
-    rng.set_word_pos(pos.parse().map_err(|_| bad())?);
-    Ok(rng)
+    ckpt.metadata(key).and_then(decode_rng).ok_or_else(|| {
+        AgentError::Mismatch(format!("generator state '{key}' missing or malformed"))
+    })
+}
+
+/// The resolved configuration every agent reports: its name, seed, dims and settings.
+pub(crate) fn config_json(
+    agent: &str,
+    seed: u64,
+    dims: Dims,
+    config: &impl serde::Serialize,
+) -> serde_json::Value {
+    serde_json::json!({ "agent": agent, "seed": seed, "dims": dims, "config": config })
 }
 
 /// The configuration a checkpoint must match to be restored: everything but

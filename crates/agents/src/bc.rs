@@ -5,8 +5,8 @@ use nn::{Activation, Checkpoint, Matrix};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{
-    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, load_rng, require,
-    rngs, save_header, save_rng,
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
+    load_rng, require, rngs, save_header, save_rng,
 };
 use crate::nets::{HIDDEN, Trained, check_hidden, check_lr, mlp};
 
@@ -154,12 +154,7 @@ impl Agent for Bc {
     }
 
     fn config(&self) -> serde_json::Value {
-        serde_json::json!({
-            "agent": NAME,
-            "seed": self.seed,
-            "dims": self.dims,
-            "config": self.config,
-        })
+        config_json(NAME, self.seed, self.dims, &self.config)
     }
 }
 

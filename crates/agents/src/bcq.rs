@@ -4,8 +4,8 @@ use nn::{Activation, Checkpoint, Matrix, Vae, VaeConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{
-    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, load_rng,
-    repeat_rows, require, rngs, save_header, save_rng,
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
+    load_rng, repeat_rows, require, rngs, save_header, save_rng,
 };
 use crate::nets::{Trained, default_mlp, negative_mean_grad, perturb};
 
@@ -482,12 +482,7 @@ impl Agent for Bcq {
     }
 
     fn config(&self) -> serde_json::Value {
-        serde_json::json!({
-            "agent": NAME,
-            "seed": self.seed,
-            "dims": self.dims,
-            "config": self.config,
-        })
+        config_json(NAME, self.seed, self.dims, &self.config)
     }
 }
 

@@ -12,8 +12,8 @@ use nn::{Activation, Checkpoint, Float, Matrix};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{
-    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, load_rng, require,
-    rngs, save_header, save_rng,
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
+    load_rng, require, rngs, save_header, save_rng,
 };
 use crate::bcq::common_checks;
 use crate::nets::{HIDDEN, Trained, check_hidden, check_lr, mlp};
@@ -340,12 +340,7 @@ impl Agent for Ensemble {
     }
 
     fn config(&self) -> serde_json::Value {
-        serde_json::json!({
-            "agent": NAME,
-            "seed": self.seed,
-            "dims": self.dims,
-            "config": self.config,
-        })
+        config_json(NAME, self.seed, self.dims, &self.config)
     }
 }
 

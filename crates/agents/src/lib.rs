@@ -20,7 +20,10 @@ pub mod tabular;
 mod testutil;
 mod vae_bc;
 
-pub use agent::{Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, Transitions};
+pub use agent::{
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, Transitions, decode_rng,
+    encode_rng,
+};
 pub use bc::{Bc, BcConfig};
 pub use bcq::{Bcq, BcqConfig};
 pub use ddpg::{Ddpg, DdpgConfig};

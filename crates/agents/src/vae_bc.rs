@@ -5,8 +5,8 @@ use nn::{Checkpoint, Matrix, Vae, VaeConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{
-    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, load_rng, require,
-    rngs, save_header, save_rng,
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
+    load_rng, require, rngs, save_header, save_rng,
 };
 use crate::nets::check_lr;
 
@@ -200,12 +200,7 @@ impl Agent for VaeBc {
     }
 
     fn config(&self) -> serde_json::Value {
-        serde_json::json!({
-            "agent": NAME,
-            "seed": self.seed,
-            "dims": self.dims,
-            "config": self.config,
-        })
+        config_json(NAME, self.seed, self.dims, &self.config)
     }
 }
 

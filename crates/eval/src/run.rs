@@ -7,10 +7,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use agents::{Agent, AgentConfig, AgentRng, Dims, Sampler};
+use agents::{Agent, AgentConfig, Dims, Sampler};
 use batch_gen::{BatchFile, mean_std};
 use nn::Checkpoint;
-use rand::SeedableRng;
 
 use crate::mcap_log::{
     BatchInfo, BehavioralReturn, EvalReturn, LogError, RunLog, RunMeta, TrainLoss, TrueValue,
@@ -180,7 +179,14 @@ pub fn execute(
         let ckpt = Checkpoint::load(checkpoint_path)
             .map_err(|e| ckpt_err(checkpoint_path)(e.to_string()))?;
         agent.restore(&ckpt)?;
-        let rng = agents_rng(&ckpt, checkpoint_path)?;
+        let rng = ckpt
+            .metadata("eval_rng")
+            .and_then(agents::decode_rng)
+            .ok_or_else(|| {
+                ckpt_err(checkpoint_path)(
+                    "the evaluation generator's state is missing or malformed".into(),
+                )
+            })?;
         evaluator.set_rng(rng);
         let iteration = agent.iterations();
         last_return = ckpt.metadata("last_return").and_then(|v| v.parse().ok());
@@ -332,21 +338,4 @@ fn save_checkpoint(
         std::fs::create_dir_all(dir).map_err(|e| ckpt_err(path)(e.to_string()))?;
     }
     ckpt.save(path).map_err(|e| ckpt_err(path)(e.to_string()))
-}
-
-fn agents_rng(ckpt: &Checkpoint, path: &Path) -> Result<AgentRng, RunError> {
-    let bad = || ckpt_err(path)("the evaluation generator's state is missing or malformed".into());
-    let text = ckpt.metadata("eval_rng").ok_or_else(bad)?;
-    let parts: Vec<&str> = text.split(':').collect();
-    if parts.len() != 3 || parts[0].len() != 64 {
-        return Err(bad());
-    }
-    let mut seed = [0u8; 32];
-    for (i, b) in seed.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&parts[0][2 * i..2 * i + 2], 16).map_err(|_| bad())?;
-    }
-    let mut rng = AgentRng::from_seed(seed);
-    rng.set_stream(parts[1].parse().map_err(|_| bad())?);
-    rng.set_word_pos(parts[2].parse().map_err(|_| bad())?);
-    Ok(rng)
 }
