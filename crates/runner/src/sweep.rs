@@ -254,9 +254,15 @@ fn run_cell(cell: &Cell, layout: &Layout, stop: &AtomicBool, bars: &Bars) -> Res
                     if let Some(dir) = cell.done_marker.parent() {
                         std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
                     }
-                    std::fs::write(&cell.done_marker, log.display().to_string())
-                        .map_err(|e| e.to_string())?;
-                    task.finish("done");
+                    let note = format!(
+                        "{}\nevaluation share of wall time: {eval_share:.3}\n",
+                        log.display()
+                    );
+                    std::fs::write(&cell.done_marker, note).map_err(|e| e.to_string())?;
+                    task.finish(&format!(
+                        "done (evaluation {:.1}% of wall time)",
+                        100.0 * eval_share
+                    ));
                     Ok(true)
                 }
                 Outcome::Stopped => {
