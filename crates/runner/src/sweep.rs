@@ -78,28 +78,51 @@ fn lock_holder(lock: &Path) -> Option<Holder> {
     Some(Holder { alive })
 }
 
+/// Creates `lock` if it does not exist, naming this host and process.
+fn create_lock(lock: &Path) -> bool {
+    match OpenOptions::new().write(true).create_new(true).open(lock) {
+        Ok(mut f) => {
+            let _ = writeln!(f, "{} {}", hostname(), std::process::id());
+            true
+        }
+        Err(_) => false,
+    }
+}
+
 /// Claims `lock` for this process: created atomically; a stale lock of a dead
-/// process on this host is taken over.
+/// process on this host is taken over. Taking over happens under an exclusive
+/// file lock on a sibling `.guard` file, so two processes that find the same
+/// stale lock cannot both remove it and both claim the cell.
 fn claim(lock: &Path) -> bool {
     if let Some(dir) = lock.parent() {
         let _ = std::fs::create_dir_all(dir);
     }
-    for _ in 0..2 {
-        match OpenOptions::new().write(true).create_new(true).open(lock) {
-            Ok(mut f) => {
-                let _ = writeln!(f, "{} {}", hostname(), std::process::id());
-                return true;
-            }
-            Err(_) => match lock_holder(lock) {
-                Some(Holder { alive: false }) => {
-                    let _ = std::fs::remove_file(lock);
-                }
-                // Held, or being written this instant: someone else's.
-                _ => return false,
-            },
-        }
+    if create_lock(lock) {
+        return true;
     }
-    false
+    let guard_path = lock.with_extension("guard");
+    let Ok(guard) = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&guard_path)
+    else {
+        return false;
+    };
+    if guard.lock().is_err() {
+        return false;
+    }
+    // Decided under the guard: a lock still held, or being written this
+    // instant by its creator, is someone else's.
+    let taken = match lock_holder(lock) {
+        Some(Holder { alive: false }) => {
+            let _ = std::fs::remove_file(lock);
+            create_lock(lock)
+        }
+        _ => false,
+    };
+    let _ = guard.unlock();
+    taken
 }
 
 /// Claims an unfinished cell. The cell is checked again once its lock is
