@@ -131,25 +131,80 @@ impl<T: Float> Adam<T> {
             T::from_f64(c.beta2),
             T::from_f64(1.0 - c.beta2),
         );
-        let (eps, wd) = (T::from_f64(c.eps), T::from_f64(c.weight_decay));
-        let decay = c.weight_decay != 0.0;
+        let k = Constants {
+            step_size,
+            bc2_sqrt,
+            b1c,
+            b2,
+            b2c,
+            eps: T::from_f64(c.eps),
+            wd: T::from_f64(c.weight_decay),
+            decay: c.weight_decay != 0.0,
+        };
         for (i, (m, v)) in self.m.iter_mut().zip(&mut self.v).enumerate() {
             let (theta, grad) = net.tensor_mut(i);
             assert_eq!(theta.len(), m.len(), "optimiser built for another network");
-            for (((p, &g), m), v) in theta
-                .iter_mut()
-                .zip(grad)
-                .zip(m.iter_mut())
-                .zip(v.iter_mut())
-            {
-                let g = if decay { g + wd * *p } else { g };
-                *m += b1c * (g - *m);
-                *v = b2 * *v + b2c * g * g;
-                let denom = v.sqrt() / bc2_sqrt + eps;
-                *p -= step_size * (*m / denom);
+            assert!(
+                grad.len() == theta.len() && v.len() == theta.len(),
+                "optimiser built for another network"
+            );
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                unsafe { update_avx512(theta, grad, m, v, &k) };
+                continue;
             }
+            update(theta, grad, m, v, &k);
         }
     }
+}
+
+/// The per-step scalars of the update.
+struct Constants<T> {
+    step_size: T,
+    bc2_sqrt: T,
+    b1c: T,
+    b2: T,
+    b2c: T,
+    eps: T,
+    wd: T,
+    decay: bool,
+}
+
+/// The update of one tensor, element by element (the same IEEE operations in
+/// the same order whatever vector width the compiler picks, so every CPU
+/// computes the same bits).
+#[inline(always)]
+fn update<T: Float>(theta: &mut [T], grad: &[T], m: &mut [T], v: &mut [T], k: &Constants<T>) {
+    for (((p, &g), m), v) in theta
+        .iter_mut()
+        .zip(grad)
+        .zip(m.iter_mut())
+        .zip(v.iter_mut())
+    {
+        let g = if k.decay { g + k.wd * *p } else { g };
+        *m += k.b1c * (g - *m);
+        *v = k.b2 * *v + k.b2c * g * g;
+        let denom = v.sqrt() / k.bc2_sqrt + k.eps;
+        *p -= k.step_size * (*m / denom);
+    }
+}
+
+/// [`update`] compiled for AVX-512 (16 lanes of f32 instead of SSE's 4): the
+/// optimiser step was an eighth of a BC iteration.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn update_avx512<T: Float>(
+    theta: &mut [T],
+    grad: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    k: &Constants<T>,
+) {
+    update(theta, grad, m, v, k);
 }
 
 #[cfg(test)]
@@ -157,6 +212,42 @@ mod tests {
     use super::*;
     use crate::Linear;
     use crate::testutil::rng;
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx512_update_computes_the_same_bits() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        let n = 1037;
+        let f = |k: usize| ((k * 7919 % 1000) as f32 / 500.0 - 1.0) * 1e-2;
+        let (theta, grad): (Vec<f32>, Vec<f32>) =
+            ((0..n).map(f).collect(), (0..n).map(|k| f(k + 3)).collect());
+        let (m, v): (Vec<f32>, Vec<f32>) = (
+            (0..n).map(|k| f(k + 5)).collect(),
+            (0..n).map(|k| f(k + 9).abs()).collect(),
+        );
+        let k = Constants {
+            step_size: 1e-3,
+            bc2_sqrt: 0.03,
+            b1c: 0.1,
+            b2: 0.999,
+            b2c: 1e-3,
+            eps: 1e-8,
+            wd: 1e-2,
+            decay: true,
+        };
+        let (mut t1, mut m1, mut v1) = (theta.clone(), m.clone(), v.clone());
+        let (mut t2, mut m2, mut v2) = (theta, m, v);
+        update(&mut t1, &grad, &mut m1, &mut v1, &k);
+        // SAFETY: AVX-512F was detected above.
+        unsafe { update_avx512(&mut t2, &grad, &mut m2, &mut v2, &k) };
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            (bits(&t1), bits(&m1), bits(&v1)),
+            (bits(&t2), bits(&m2), bits(&v2))
+        );
+    }
 
     /// A one-parameter "network" whose gradient is set by hand.
     struct Scalar {
