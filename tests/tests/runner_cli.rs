@@ -35,13 +35,14 @@ fn assert_ok(o: &Output, what: &str) {
 
 /// `run SPEC --scale smoke --out OUT --cache CACHE` plus `extra`.
 fn smoke_args<'a>(
+    command: &'a str,
     spec: &'a Path,
     out: &'a Path,
     cache: &'a Path,
     extra: &[&'a str],
 ) -> Vec<&'a str> {
     let mut args = vec![
-        "run",
+        command,
         arg(spec),
         "--scale",
         "smoke",
@@ -205,16 +206,7 @@ fn a_smoke_sweep_writes_every_file_and_a_second_run_does_nothing() {
     let spec = spec_path("smoke.toml");
 
     // The plan before anything ran: every cell pending, runs after their batch.
-    let o = batchrl(&[
-        "plan",
-        arg(&spec),
-        "--scale",
-        "smoke",
-        "--out",
-        arg(&out),
-        "--cache",
-        arg(&cache),
-    ]);
+    let o = batchrl(&smoke_args("plan", &spec, &out, &cache, &[]));
     assert_ok(&o, "plan");
     let plan = text(&o.stdout);
     assert!(
@@ -244,7 +236,7 @@ fn a_smoke_sweep_writes_every_file_and_a_second_run_does_nothing() {
         "{script}"
     );
 
-    let o = batchrl(&smoke_args(&spec, &out, &cache, &["--jobs", "2"]));
+    let o = batchrl(&smoke_args("run", &spec, &out, &cache, &["--jobs", "2"]));
     assert_ok(&o, "run");
     let err = text(&o.stderr);
     assert!(
@@ -314,7 +306,7 @@ fn a_smoke_sweep_writes_every_file_and_a_second_run_does_nothing() {
     watched.extend(files_with_ext(&out.join("cells"), "done"));
     watched.extend(files_with_ext(&cache, "bin"));
     let before = snapshot(&watched);
-    let o = batchrl(&smoke_args(&spec, &out, &cache, &["--jobs", "2"]));
+    let o = batchrl(&smoke_args("run", &spec, &out, &cache, &["--jobs", "2"]));
     assert_ok(&o, "second run");
     let err = text(&o.stderr);
     assert!(
@@ -329,16 +321,7 @@ fn a_smoke_sweep_writes_every_file_and_a_second_run_does_nothing() {
     );
     assert!(out.join("summary.md").is_file());
 
-    let o = batchrl(&[
-        "plan",
-        arg(&spec),
-        "--scale",
-        "smoke",
-        "--out",
-        arg(&out),
-        "--cache",
-        arg(&cache),
-    ]);
+    let o = batchrl(&smoke_args("plan", &spec, &out, &cache, &[]));
     assert_ok(&o, "plan after");
     let plan = text(&o.stdout);
     assert!(
@@ -537,7 +520,7 @@ fn concurrently(
     let children: Vec<_> = (0..count)
         .map(|i| {
             Command::new(batchrl_path())
-                .args(smoke_args(spec, out, cache, &[]))
+                .args(smoke_args("run", spec, out, cache, &[]))
                 .args(extra(i))
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())

@@ -216,7 +216,7 @@ fn read(path: &Path) -> Result<(String, SpecFile), CliError> {
 }
 
 /// `:line:column` of a byte offset (1-based), or nothing for an unknown span.
-fn position(text: &str, offset: usize) -> String {
+pub(crate) fn position(text: &str, offset: usize) -> String {
     if offset == 0 && text.is_empty() {
         return String::new();
     }

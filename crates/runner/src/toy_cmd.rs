@@ -56,14 +56,9 @@ fn load(path: &Path, scale: &str) -> Result<ToyConfig, CliError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| CliError::BadInput(format!("{}: {e}", path.display())))?;
     let file: ToyFile = toml::from_str(&text).map_err(|e| {
-        let at = e.span().map_or(String::new(), |s| {
-            let before = &text[..s.start.min(text.len())];
-            format!(
-                ":{}:{}",
-                before.matches('\n').count() + 1,
-                before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1
-            )
-        });
+        let at = e
+            .span()
+            .map_or(String::new(), |s| crate::spec::position(&text, s.start));
         CliError::BadInput(format!("{}{at}: {}", path.display(), e.message().trim()))
     })?;
     let mut config = ToyConfig::default();
