@@ -5,7 +5,7 @@ SCALE ?= quick
 JOBS ?=
 JOBS_FLAG := $(if $(JOBS),--jobs $(JOBS),)
 
-.PHONY: setup build test run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures slurm-check
+.PHONY: setup build test run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures reference slurm-check
 
 ## setup: download the PyPI wheel mujoco==3.17.0, check it, extract libmujoco into .mujoco/lib
 setup:
@@ -33,6 +33,10 @@ toy: build
 	$(BATCHRL) toy --spec experiments/toy.toml --scale $(SCALE) --out results/toy/$(SCALE)/report.txt
 
 figures: fig1 fig2 fig4 fig5 fig6 toy
+
+## reference: REPRODUCTION.md's runs (toy, fig2, fig5, fig4, fig6, fig1 at SCALE), copied to results/reference/
+reference: build
+	SCALE=$(SCALE) JOBS=$(JOBS) scripts/reference.sh
 
 ## slurm-check: a one-node Slurm cluster on this machine runs a smoke sweep from `batchrl plan --slurm`
 slurm-check: build

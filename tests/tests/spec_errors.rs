@@ -128,6 +128,17 @@ fn each_class_of_bad_spec_is_one_clear_message_with_exit_2() {
             vec!["unknown-eval-key.toml:12:1", "eval", "`evry`", "`every`"],
         ),
         (
+            "unknown-scale-agent",
+            append(r#"agents = ["DDPG"]"#),
+            vec!["--scale", "smoke"],
+            vec![
+                "unknown-scale-agent.toml:19:11",
+                "agents",
+                "unknown agent label 'DDPG'",
+                "BCQ",
+            ],
+        ),
+        (
             "unknown-scale-key",
             append("eval = { evry = 5 }"),
             vec!["--scale", "smoke"],
@@ -339,4 +350,39 @@ fn bad_files_and_flags_are_one_clear_message_with_exit_2() {
         assert!(!dir.join("out").exists());
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_scale_may_run_a_subset_of_the_agents() {
+    let dir = temp_dir("spec-agent-subset");
+    let file = dir.join("subset.toml");
+    let text = GOOD.replace(
+        "[eval]",
+        "[[agents]]\nname = \"DDPG\"\n\n[[agents]]\nname = \"BC\"\n\n[eval]",
+    ) + "agents = [\"BC\", \"BCQ\"]\n";
+    std::fs::write(&file, text).unwrap();
+    let plan = |scale: &str| {
+        let o = batchrl(&[
+            "plan",
+            arg(&file),
+            "--scale",
+            scale,
+            "--out",
+            arg(&dir.join(scale)),
+            "--cache",
+            arg(&dir.join("cache")),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let paper = plan("paper");
+    for agent in ["/BCQ/", "/DDPG/", "/BC/"] {
+        assert!(paper.contains(agent), "paper has {agent}:\n{paper}");
+    }
+    let smoke = plan("smoke");
+    assert!(smoke.contains("/BCQ/") && smoke.contains("/BC/"), "{smoke}");
+    assert!(
+        !smoke.contains("/DDPG/"),
+        "the smoke scale drops DDPG:\n{smoke}"
+    );
 }

@@ -70,6 +70,9 @@ struct ScaleFile {
     seeds: Option<Spanned<Vec<u64>>>,
     #[serde(default)]
     iterations: Option<Spanned<u64>>,
+    /// A subset of the spec's agents, by label.
+    #[serde(default)]
+    agents: Option<Vec<Spanned<String>>>,
     #[serde(default)]
     eval: EvalParams,
     #[serde(default)]
@@ -386,6 +389,26 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
     }
     if agents.is_empty() {
         return Err(ctx.err(0..0, "agents", "lists no agent"));
+    }
+    if let Some(subset) = overrides.and_then(|o| o.agents.as_ref()) {
+        for wanted in subset {
+            if !agents.iter().any(|a| &a.label == wanted.get_ref()) {
+                let labels: Vec<&str> = agents.iter().map(|a| a.label.as_str()).collect();
+                return Err(ctx.err(
+                    wanted.span(),
+                    "agents",
+                    format!(
+                        "unknown agent label '{}' (the spec's agents: {})",
+                        wanted.get_ref(),
+                        labels.join(", ")
+                    ),
+                ));
+            }
+        }
+        if subset.is_empty() {
+            return Err(ctx.err(0..0, "agents", "lists no agent"));
+        }
+        agents.retain(|a| subset.iter().any(|w| w.get_ref() == &a.label));
     }
 
     Ok(Spec {

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The reference reproduction (REPRODUCTION.md): the toy experiments, fig2,
+# fig5, fig4, fig6 and fig1 at SCALE (default quick), one after another, each
+# resumable (run it again after an interruption), then their summaries and
+# figures copied to results/reference/<spec>/. Wall times are appended to
+# results/reference/timings.tsv.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scale="${SCALE:-quick}"
+bin=target/release/batchrl
+ref=results/reference
+mkdir -p "$ref"
+[ -f "$ref/timings.tsv" ] || printf 'spec\tscale\tstarted (UTC)\tseconds\n' >"$ref/timings.tsv"
+
+timed() {
+    local spec=$1
+    shift
+    local start
+    start=$(date +%s)
+    "$@"
+    printf '%s\t%s\t%s\t%s\n' "$spec" "$scale" "$(date -u -d "@$start" +%FT%TZ)" \
+        "$(($(date +%s) - start))" >>"$ref/timings.tsv"
+}
+
+mkdir -p "$ref/toy"
+timed toy "$bin" toy --spec experiments/toy.toml --scale "$scale" --out "$ref/toy/report-$scale.txt"
+
+for spec in ${SPECS:-fig2 fig5 fig4 fig6 fig1}; do
+    timed "$spec" "$bin" run "experiments/$spec.toml" --scale "$scale" ${JOBS:+--jobs "$JOBS"}
+    out="results/$spec/$scale"
+    mkdir -p "$ref/$spec/$scale"
+    cp "$out/summary.md" "$ref/$spec/$scale/summary.md"
+    cp "$out"/figures/*.png "$ref/$spec/$scale/"
+done
