@@ -599,3 +599,23 @@ fn two_unsharded_processes_share_the_sweep_through_their_locks() {
     check_shared_sweep(&out, &outputs);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_listing_piped_into_head_ends_quietly() {
+    let dir = temp_dir("closed-pipe");
+    // A pipe whose reading end is already closed, as after `| head -1`.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(batchrl_path())
+        .args(["plan", arg(&spec_path("smoke.toml")), "--scale", "smoke"])
+        .args(["--out", arg(&dir.join("out")), "--cache", arg(&dir.join("cache"))])
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = text(&o.stderr);
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("Broken pipe"),
+        "{stderr}"
+    );
+}

@@ -94,11 +94,25 @@ struct BatchArgs {
     cache: Option<PathBuf>,
 }
 
+/// A listing piped into `head` ends quietly when the pipe closes, as Unix
+/// tools do (Rust ignores SIGPIPE, so `println!` would panic). Not for `run`
+/// and `batch`, whose work must not die with a closed pipe.
+fn quit_on_closed_pipe() {
+    // SAFETY: resetting a signal to its default disposition, before any
+    // other thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn"))
         .format_timestamp(None)
         .init();
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Run(_) | Command::Batch(_)) {
+        quit_on_closed_pipe();
+    }
     let result = match cli.command {
         Command::Env(cmd) => env_cmd::run(cmd),
         Command::Run(args) => run_cmd::run(args),
