@@ -608,7 +608,12 @@ fn a_listing_piped_into_head_ends_quietly() {
     drop(reader);
     let o = Command::new(batchrl_path())
         .args(["plan", arg(&spec_path("smoke.toml")), "--scale", "smoke"])
-        .args(["--out", arg(&dir.join("out")), "--cache", arg(&dir.join("cache"))])
+        .args([
+            "--out",
+            arg(&dir.join("out")),
+            "--cache",
+            arg(&dir.join("cache")),
+        ])
         .stdout(writer)
         .stderr(Stdio::piped())
         .output()

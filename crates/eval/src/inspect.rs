@@ -254,7 +254,7 @@ fn row(a: &AgentSummary) -> String {
         .map(|(m, s)| format!("{} ± {}", fmt_num(m), fmt_num(s)))
         .unwrap_or_else(|| "—".into());
     format!(
-        "| {} | {}/{} | {} | {} | {} | {} | {} | {} |",
+        "| {} | {}/{} | {} | {} | {} | {} | {} | {} | {} |",
         a.agent,
         a.seeds_finished,
         a.seeds_total,
@@ -263,7 +263,8 @@ fn row(a: &AgentSummary) -> String {
         opt(a.best_return),
         opt(a.value_estimate),
         opt(a.true_value),
-        opt(a.behavioral)
+        opt(a.behavioral),
+        opt(a.late_spread)
     )
 }
 
@@ -277,16 +278,18 @@ pub fn summary_markdown(dir: &Path) -> Result<String, SummaryError> {
         s,
         "Final return: each seed's last evaluation, mean ± std over seeds. \
          Best: the best evaluation of any seed. Value estimate and true value: \
-         each seed's last, mean over seeds. Behavioral: the batch's mean episode return.\n"
+         each seed's last, mean over seeds. Behavioral: the batch's mean episode return. \
+         Late spread: the std of a seed's evaluation returns over the second half of \
+         its training, mean over seeds (lower is more stable).\n"
     );
     let mut unreadable = Vec::new();
     for cell in &results.cells {
         let _ = writeln!(s, "## {}\n", cell.title());
         let _ = writeln!(
             s,
-            "| agent | seeds done | iteration | final return | best return | value estimate | true value | behavioral |"
+            "| agent | seeds done | iteration | final return | best return | value estimate | true value | behavioral | late spread |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
         for agent in &cell.agents {
             let _ = writeln!(s, "{}", row(&agent.summary()));
             unreadable.extend(agent.unreadable.iter().cloned());

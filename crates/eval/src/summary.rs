@@ -351,6 +351,22 @@ pub struct AgentSummary {
     pub true_value: Option<f64>,
     /// Mean over seeds of the batch's mean episode return (`/batch/info`).
     pub behavioral: Option<f64>,
+    /// Stability: mean over seeds of the std of each seed's evaluation
+    /// returns over the second half of its training ([`late_spread`]).
+    pub late_spread: Option<f64>,
+}
+
+/// The std of a run's evaluation returns after half its last evaluated
+/// iteration (the first evaluation, at iteration 0, never counts): how much
+/// its performance still swings once it has had time to learn.
+pub fn late_spread(evals: &[crate::mcap_log::EvalReturn]) -> Option<f64> {
+    let last = evals.last()?.iteration;
+    let late: Vec<f64> = evals
+        .iter()
+        .filter(|e| e.iteration > 0 && 2 * e.iteration > last)
+        .filter_map(|e| finite(e.mean))
+        .collect();
+    mean_std(&late).map(|(_, sd)| sd)
 }
 
 fn finite(x: f64) -> Option<f64> {
@@ -393,6 +409,11 @@ impl AgentRuns {
             behavioral: mean_of(
                 records()
                     .filter_map(|r| r.batch().and_then(|b| finite(b.mean_episode_return)))
+                    .collect(),
+            ),
+            late_spread: mean_of(
+                records()
+                    .filter_map(|r| late_spread(&r.eval_return))
                     .collect(),
             ),
         }

@@ -181,6 +181,29 @@ fn summary_has_a_table_per_cell_with_seed_counts_and_means() {
                 }
                 let behavioral: f64 = cols[8].parse().unwrap();
                 assert!(behavioral > 1000.0, "{row}");
+                // Late spread: per seed, the population std of the returns
+                // evaluated after half the last iteration, then the mean.
+                let spreads: Vec<f64> = s
+                    .seeds
+                    .iter()
+                    .map(|k| {
+                        let path = dir.join(format!("runs/{env}/{batch}/{agent}/seed{k}.mcap"));
+                        let evals = RunLogReader::open(&path).unwrap().eval_return;
+                        let last = evals.last().unwrap().iteration;
+                        let late: Vec<f64> = evals
+                            .iter()
+                            .filter(|e| e.iteration * 2 > last)
+                            .map(|e| e.mean)
+                            .collect();
+                        assert!(late.len() >= 2, "{path:?}: {} late evaluations", late.len());
+                        let mean = late.iter().sum::<f64>() / late.len() as f64;
+                        (late.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>()
+                            / late.len() as f64)
+                            .sqrt()
+                    })
+                    .collect();
+                let spread = spreads.iter().sum::<f64>() / spreads.len() as f64;
+                assert_eq!(cols[9], format!("{spread:.1}"), "{row}");
             }
         }
     }
