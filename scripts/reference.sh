@@ -3,7 +3,8 @@
 # fig5, fig4, fig6 and fig1 at SCALE (default quick), one after another, each
 # resumable (run it again after an interruption), then their summaries and
 # figures copied to results/reference/<spec>/. Wall times are appended to
-# results/reference/timings.tsv.
+# results/reference/timings.tsv and the sweeps' progress lines (per-cell wall
+# times, behavioural returns) to results/reference/sweep-SCALE.log.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale="${SCALE:-quick}"
@@ -17,7 +18,7 @@ timed() {
     shift
     local start
     start=$(date +%s)
-    "$@"
+    "$@" 2> >(tee -a "$ref/sweep-$scale.log" >&2)
     printf '%s\t%s\t%s\t%s\n' "$spec" "$scale" "$(date -u -d "@$start" +%FT%TZ)" \
         "$(($(date +%s) - start))" >>"$ref/timings.tsv"
 }
