@@ -278,7 +278,8 @@ pub fn summary_markdown(dir: &Path) -> Result<String, SummaryError> {
         s,
         "Final return: each seed's last evaluation, mean ± std over seeds. \
          Best: the best evaluation of any seed. Value estimate and true value: \
-         each seed's last, mean over seeds. Behavioral: the batch's mean episode return. \
+         each seed's last, mean over seeds. Behavioral: the batch's mean episode return, or \
+         for concurrent batches the behavioural agent's last evaluation (the figure's line). \
          Late spread: the std of a seed's evaluation returns over the second half of \
          its training, mean over seeds (lower is more stable).\n"
     );

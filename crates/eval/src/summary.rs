@@ -349,11 +349,22 @@ pub struct AgentSummary {
     pub value_estimate: Option<f64>,
     /// Mean over seeds of each seed's last Monte Carlo true value.
     pub true_value: Option<f64>,
-    /// Mean over seeds of the batch's mean episode return (`/batch/info`).
+    /// Mean over seeds of the behavioural reference ([`behavioral_reference`]).
     pub behavioral: Option<f64>,
     /// Stability: mean over seeds of the std of each seed's evaluation
     /// returns over the second half of its training ([`late_spread`]).
     pub late_spread: Option<f64>,
+}
+
+/// What a run is compared with, as its figure draws it: the behavioural
+/// agent's last evaluation for runs that log its curve (concurrent batches,
+/// where the batch's episodes are mostly from the early, poor agent),
+/// otherwise the batch's mean episode return (`/batch/info`).
+pub fn behavioral_reference(record: &RunRecord) -> Option<f64> {
+    match record.behavioral_return.last() {
+        Some(b) => finite(b.mean),
+        None => record.batch().and_then(|b| finite(b.mean_episode_return)),
+    }
 }
 
 /// The std of a run's evaluation returns after half its last evaluated
@@ -406,16 +417,84 @@ impl AgentRuns {
                     .filter_map(|r| r.true_value.last().and_then(|v| finite(v.mc_mean)))
                     .collect(),
             ),
-            behavioral: mean_of(
-                records()
-                    .filter_map(|r| r.batch().and_then(|b| finite(b.mean_episode_return)))
-                    .collect(),
-            ),
+            behavioral: mean_of(records().filter_map(behavioral_reference).collect()),
             late_spread: mean_of(
                 records()
                     .filter_map(|r| late_spread(&r.eval_return))
                     .collect(),
             ),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcap_log::{BatchInfo, BehavioralReturn, EvalReturn};
+
+    fn eval(iteration: u64, mean: f64) -> EvalReturn {
+        EvalReturn {
+            iteration,
+            mean,
+            std: 0.0,
+            returns: vec![mean],
+        }
+    }
+
+    fn record(batch_return: f64, behavioral: &[(u64, f64)], returns: &[(u64, f64)]) -> RunRecord {
+        RunRecord {
+            batch_info: vec![BatchInfo {
+                iteration: 0,
+                transitions: 1000,
+                episodes: 10,
+                mean_episode_return: batch_return,
+            }],
+            behavioral_return: behavioral
+                .iter()
+                .map(|&(iteration, mean)| BehavioralReturn { iteration, mean })
+                .collect(),
+            eval_return: returns.iter().map(|&(i, m)| eval(i, m)).collect(),
+            ..RunRecord::default()
+        }
+    }
+
+    #[test]
+    fn behavioral_reference_is_the_agents_last_evaluation_when_logged() {
+        let fixed = record(150.0, &[], &[(0, 1.0)]);
+        assert_eq!(behavioral_reference(&fixed), Some(150.0));
+        let concurrent = record(100.0, &[(0, 20.0), (1000, 250.0)], &[(0, 1.0)]);
+        assert_eq!(behavioral_reference(&concurrent), Some(250.0));
+        let runs = AgentRuns {
+            agent: "BCQ".into(),
+            runs: vec![
+                SeedRun {
+                    seed: 0,
+                    record: concurrent,
+                },
+                SeedRun {
+                    seed: 1,
+                    record: record(90.0, &[(1000, 150.0)], &[(0, 1.0)]),
+                },
+            ],
+            unreadable: vec![],
+        };
+        assert_eq!(runs.summary().behavioral, Some(200.0));
+    }
+
+    #[test]
+    fn late_spread_is_the_std_over_the_second_half() {
+        // Iteration 0 and the first half (≤ 2000 of 4000) do not count.
+        let evals: Vec<EvalReturn> = [
+            (0, 0.0),
+            (1000, 5.0),
+            (2000, 900.0),
+            (3000, 10.0),
+            (4000, 20.0),
+        ]
+        .iter()
+        .map(|&(i, m)| eval(i, m))
+        .collect();
+        assert_eq!(late_spread(&evals), Some(5.0));
+        assert_eq!(late_spread(&[]), None);
     }
 }
