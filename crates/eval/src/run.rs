@@ -88,6 +88,24 @@ pub enum RunError {
     },
 }
 
+/// The seed of an offline agent's networks and mini-batch sampling.
+///
+/// The behavioural agent is DDPG seeded with the batch's seed, which is the
+/// run's (`batch_gen`). An offline DDPG seeded alike would start from the
+/// behavioural agent's very weights and, on a concurrent batch, retrace its
+/// training bit for bit: no off-policy agent at all. The paper's is "a
+/// second, randomly initialized agent" (supplementary §F), so DDPG runs draw
+/// from a seed derived from the run seed. The other agents' networks are not
+/// the behavioural agent's and keep the run seed **(decision)**.
+pub fn agent_seed(agent: &AgentConfig, seed: u64) -> u64 {
+    /// "offline" in ASCII: far from any seed a spec lists.
+    const OFFLINE: u64 = 0x6f66_666c_696e_6500;
+    match agent {
+        AgentConfig::Ddpg(_) => seed ^ OFFLINE,
+        _ => seed,
+    }
+}
+
 /// Where each training iteration samples from: the whole batch, or for a
 /// concurrent batch the prefix the behavioural buffer had at that point.
 struct Schedule {
@@ -155,7 +173,9 @@ pub fn execute(
         action_dim: spec.act_dim,
         max_action: spec.max_action(),
     };
-    let mut agent = config.agent.build(dims, config.seed)?;
+    let mut agent = config
+        .agent
+        .build(dims, agent_seed(&config.agent, config.seed))?;
     let mut evaluator = Evaluator::new(&config.env, config.seed, &config.eval)?;
     let schedule = Schedule::new(&batch, config);
     let total = schedule.total();

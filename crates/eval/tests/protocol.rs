@@ -199,3 +199,58 @@ fn a_stopped_run_resumes_to_the_same_metrics() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// On a concurrent batch an offline DDPG seeded like the behavioural agent
+/// would be that agent, retrained on the same schedule: the paper's is a
+/// second, independently initialised agent. Its first evaluation (before any
+/// training) must not be the behavioural agent's.
+#[test]
+fn an_offline_ddpg_on_a_concurrent_batch_is_not_the_behavioural_agent() {
+    use agents::DdpgConfig;
+    use batch_gen::BehavioralConfig;
+    let dir = temp("offline-ddpg");
+    let cache = Cache::new(dir.join("batches"));
+    let behavioral = BehavioralConfig {
+        steps: 600,
+        start_steps: Some(200),
+        eval_every: 200,
+        eval_episodes: 2,
+        ..Default::default()
+    };
+    let seed = 1;
+    let cell = BatchCell {
+        env: "Pendulum-v0".into(),
+        seed,
+        kind: BatchKind::Concurrent { behavioral },
+    };
+    let batch = cache.generate(&cell, &Silent).unwrap();
+    let config = RunConfig {
+        batch_kind: "concurrent".into(),
+        label: "DDPG".into(),
+        agent: AgentConfig::Ddpg(DdpgConfig::default()),
+        seed,
+        eval: EvalConfig {
+            every: 200,
+            ..smoke_eval()
+        },
+        ..run_config(batch)
+    };
+    assert_ne!(eval::run::agent_seed(&config.agent, seed), seed);
+    let log = dir.join("run.mcap");
+    execute(
+        &config,
+        &log,
+        &dir.join("run.ckpt"),
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+    let r = RunLogReader::open(&log).unwrap();
+    assert_eq!(r.behavioral_return[0].iteration, 0);
+    assert_eq!(r.eval_return[0].iteration, 0);
+    assert_ne!(
+        r.eval_return[0].mean, r.behavioral_return[0].mean,
+        "the offline agent starts as the behavioural agent"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
