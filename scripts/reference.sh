@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The reference reproduction (REPRODUCTION.md): the toy experiments, fig2,
-# fig5, fig4, fig6 and fig1 at SCALE (default quick), one after another, each
+# fig5, fig4 and fig6 at SCALE (default quick; SPECS=... to choose, e.g. add
+# fig1, whose claims fig2's DDPG rows test on the same batches), one after another, each
 # resumable (run it again after an interruption), then their summaries and
 # figures copied to results/reference/<spec>/. Wall times are appended to
 # results/reference/timings.tsv and the sweeps' progress lines (per-cell wall
@@ -26,7 +27,7 @@ timed() {
 mkdir -p "$ref/toy"
 timed toy "$bin" toy --spec experiments/toy.toml --scale "$scale" --out "$ref/toy/report-$scale.txt"
 
-for spec in ${SPECS:-fig2 fig5 fig4 fig6 fig1}; do
+for spec in ${SPECS:-fig2 fig5 fig4 fig6}; do
     timed "$spec" "$bin" run "experiments/$spec.toml" --scale "$scale" ${JOBS:+--jobs "$JOBS"}
     out="results/$spec/$scale"
     mkdir -p "$ref/$spec/$scale"
