@@ -4,10 +4,11 @@
 //! Table columns, per env × batch and agent: seeds done (finished logs / all
 //! logs), the last evaluation iteration (a range when seeds differ), the
 //! final return (each seed's last evaluation, mean ± population std over
-//! seeds), the best return (the single best evaluation of any seed: the max
-//! over seeds of each seed's best), the final value estimate and MC true
-//! value (each seed's last, mean over seeds), and the behavioural return
-//! (the batch's mean episode return, mean over seeds).
+//! seeds), the best return (the single best evaluation of any seed after
+//! iteration 0: the max over seeds of each seed's best), the final value
+//! estimate and MC true value (each seed's last, mean over seeds), the
+//! behavioural reference (`summary::behavioral_reference`, mean over seeds)
+//! and the late spread (`summary::late_spread`, mean over seeds).
 
 use crate::mcap_log::{LogError, RunLogReader, RunRecord};
 use crate::summary::{AgentSummary, SummaryError, load_results};
@@ -277,7 +278,7 @@ pub fn summary_markdown(dir: &Path) -> Result<String, SummaryError> {
     let _ = writeln!(
         s,
         "Final return: each seed's last evaluation, mean ± std over seeds. \
-         Best: the best evaluation of any seed. Value estimate and true value: \
+         Best: the best evaluation of any seed after iteration 0. Value estimate and true value: \
          each seed's last, mean over seeds. Behavioral: the batch's mean episode return, or \
          for concurrent batches the behavioural agent's last evaluation (the figure's line). \
          Late spread: the std of a seed's evaluation returns over the second half of \

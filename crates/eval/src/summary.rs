@@ -343,7 +343,8 @@ pub struct AgentSummary {
     pub last_iteration: Option<(u64, u64)>,
     /// Mean ± std over seeds of each seed's last evaluation return.
     pub final_return: Option<(f64, f64)>,
-    /// The best evaluation return of any seed (max over seeds of each seed's best).
+    /// The best evaluation return of any seed after training began (max over
+    /// seeds of each seed's best, iteration 0 excluded).
     pub best_return: Option<f64>,
     /// Mean over seeds of each seed's last value estimate.
     pub value_estimate: Option<f64>,
@@ -404,8 +405,15 @@ impl AgentRuns {
                     .filter_map(|e| finite(e.mean))
                     .collect::<Vec<_>>(),
             ),
+            // The untrained policy (iteration 0) is the same whatever the
+            // batch, so it is not a candidate.
             best_return: records()
-                .flat_map(|r| r.eval_return.iter().filter_map(|e| finite(e.mean)))
+                .flat_map(|r| {
+                    r.eval_return
+                        .iter()
+                        .filter(|e| e.iteration > 0)
+                        .filter_map(|e| finite(e.mean))
+                })
                 .reduce(f64::max),
             value_estimate: mean_of(
                 records()
@@ -479,6 +487,19 @@ mod tests {
             unreadable: vec![],
         };
         assert_eq!(runs.summary().behavioral, Some(200.0));
+    }
+
+    #[test]
+    fn best_return_leaves_out_the_untrained_policy() {
+        let runs = AgentRuns {
+            agent: "BCQ".into(),
+            runs: vec![SeedRun {
+                seed: 0,
+                record: record(1.0, &[], &[(0, 600.0), (1000, 50.0), (2000, 80.0)]),
+            }],
+            unreadable: vec![],
+        };
+        assert_eq!(runs.summary().best_return, Some(80.0));
     }
 
     #[test]
