@@ -272,11 +272,23 @@ pub fn load_results(dir: &Path) -> Result<Results, SummaryError> {
             let mut names: Vec<String> = agents.keys().cloned().collect();
             sort_agents(&mut names);
             let mut agents = agents;
-            CellRuns {
-                env,
-                batch,
-                agents: names.iter().filter_map(|n| agents.remove(n)).collect(),
-            }
+            let agents = names
+                .iter()
+                .filter_map(|n| agents.remove(n))
+                .map(|mut a| {
+                    // The dir name is a file-safe slug of the spec's label
+                    // (`Ensemble_N=4`); the logs hold the label itself.
+                    if let Some(label) = a
+                        .runs
+                        .iter()
+                        .find_map(|r| r.record.meta.as_ref()?.extra.get("agent").cloned())
+                    {
+                        a.agent = label;
+                    }
+                    a
+                })
+                .collect();
+            CellRuns { env, batch, agents }
         })
         .collect();
     cells.sort_by(|a, b| {
