@@ -168,13 +168,20 @@ pub fn expand(spec: &Spec, layout: &Layout) -> Result<Vec<Cell>, CliError> {
                 iterations: spec.iterations,
                 eval: spec.eval.clone(),
             };
-            let status = layout.cells_dir().join(id.replace('/', "__"));
+            // Appended, not `with_extension`: a label may hold a dot
+            // (`BCQ phi=0.05`), which would otherwise cut the name short
+            // and give every seed of the agent the same marker.
+            let status = |ext: &str| {
+                layout
+                    .cells_dir()
+                    .join(format!("{}.{ext}", id.replace('/', "__")))
+            };
             cells.push(Cell {
+                done_marker: status("done"),
+                lock: status("lock"),
                 id,
                 work: Work::Run(Box::new(run)),
                 deps: vec![b],
-                done_marker: status.with_extension("done"),
-                lock: status.with_extension("lock"),
             });
         }
     }
@@ -226,5 +233,71 @@ pub fn describe(cell: &Cell) -> String {
             "{} on {}, {} iterations",
             r.label, r.batch_kind, r.iterations
         ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_run_cell_has_its_own_markers_even_with_dots_in_labels() {
+        let dir = std::env::temp_dir().join(format!("cells-markers-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("dots.toml");
+        std::fs::write(
+            &file,
+            r#"name = "dots"
+envs = ["Pendulum-v0"]
+batches = ["random"]
+seeds = [0, 1, 2]
+iterations = 10
+
+[[agents]]
+name = "BCQ phi=0.05"
+algo = "BCQ"
+config = { phi = 0.05 }
+
+[[agents]]
+name = "BCQ phi=2.0"
+algo = "BCQ"
+config = { phi = 2.0 }
+"#,
+        )
+        .unwrap();
+        let spec = crate::spec::load(&file, "paper").unwrap();
+        let layout = Layout {
+            out: dir.join("out"),
+            cache: Cache::new(dir.join("cache")),
+        };
+        let cells = expand(&spec, &layout).unwrap();
+        let runs: Vec<&Cell> = cells
+            .iter()
+            .filter(|c| matches!(c.work, Work::Run(_)))
+            .collect();
+        assert_eq!(runs.len(), 6);
+        let markers: std::collections::BTreeSet<&PathBuf> =
+            runs.iter().map(|c| &c.done_marker).collect();
+        let locks: std::collections::BTreeSet<&PathBuf> = runs.iter().map(|c| &c.lock).collect();
+        assert_eq!(markers.len(), 6, "{markers:?}");
+        assert_eq!(locks.len(), 6, "{locks:?}");
+        let failed: std::collections::BTreeSet<PathBuf> =
+            runs.iter().map(|c| failed_marker(c)).collect();
+        assert_eq!(failed.len(), 6, "{failed:?}");
+        for c in runs {
+            let name = c
+                .done_marker
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
+            assert!(
+                name.ends_with("__seed0.done")
+                    || name.ends_with("__seed1.done")
+                    || name.ends_with("__seed2.done"),
+                "{name}"
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
