@@ -3,7 +3,7 @@
 
 use rand::{Rng, RngExt};
 
-use crate::matmul::{View, ViewMut, matmul};
+use crate::matmul::{Epilogue, View, ViewMut, matmul, matmul_fused};
 use crate::{Activation, Float, Matrix, Parameters};
 
 /// A fully connected layer with PyTorch's `nn.Linear` parameter layout
@@ -116,10 +116,11 @@ impl<T: Float> Linear<T> {
             self.blocks.len(),
             "wrong number of input blocks"
         );
+        let last = inputs.len() - 1;
         for (k, x) in inputs.iter().enumerate() {
-            self.forward_block(k, x, y, k > 0);
+            let finish = (k == last).then_some(Activation::Identity);
+            self.forward_block(k, x, y, k > 0, finish);
         }
-        self.add_bias_and_activate(y, Activation::Identity);
     }
 
     /// Gradients for `dy = ∂L/∂y` at `inputs`: overwrites the parameter
@@ -155,13 +156,17 @@ impl<T: Float> Linear<T> {
     }
 
     /// `y = x · W_kᵀ` for input block `k` (`y` resized to `rows × out`), or
-    /// `y += x · W_kᵀ` when `accumulate`.
+    /// `y += x · W_kᵀ` when `accumulate`; for the last block, `finish`
+    /// then adds the bias and applies the activation (fused into the
+    /// product's last pass over `y` where the kernel allows: the same
+    /// operations, one pass over `y` fewer).
     pub(crate) fn forward_block(
         &self,
         k: usize,
         x: &Matrix<T>,
         y: &mut Matrix<T>,
         accumulate: bool,
+        finish: Option<Activation>,
     ) {
         if !accumulate {
             y.resize(x.rows(), self.out_features);
@@ -176,12 +181,27 @@ impl<T: Float> Linear<T> {
         let (m, n) = (x.rows(), self.out_features);
         let wt = View::new(&self.weight, self.offsets[k], n, width, self.in_features, 1).t();
         let xv = View::new(x.as_slice(), 0, m, width, width, 1);
-        matmul(
-            ViewMut::new(y.as_mut_slice(), 0, m, n, n, 1),
-            xv,
-            wt,
-            accumulate,
-        );
+        let yv = ViewMut::new(y.as_mut_slice(), 0, m, n, n, 1);
+        let Some(activation) = finish else {
+            matmul(yv, xv, wt, accumulate);
+            return;
+        };
+        let relu = match activation {
+            Activation::Identity => false,
+            Activation::Relu => true,
+            _ => {
+                matmul(yv, xv, wt, accumulate);
+                self.add_bias_and_activate(y, activation);
+                return;
+            }
+        };
+        let epilogue = Epilogue {
+            bias: &self.bias,
+            relu,
+        };
+        if !matmul_fused(yv, xv, wt, accumulate, epilogue) {
+            self.add_bias_and_activate(y, activation);
+        }
     }
 
     /// Bias gradient: the column sums of `dy`.

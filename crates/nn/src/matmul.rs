@@ -26,9 +26,10 @@
 //! with the next block prefetched into L2 while the current one is used
 //! (`W` is bigger than L2 and is streamed from L3 on every pass), and a
 //! dot-product kernel for outputs narrower than a vector (the 3- and
-//! 1-wide heads, ~2.5× `gemm`). Weights stay in PyTorch's `[out, in]`
-//! layout. Every summation order depends only on the shapes, so results are
-//! bit-reproducible.
+//! 1-wide heads, ~2.5× `gemm`). A layer's bias and ReLU can ride on the
+//! product's last store ([`matmul_fused`]) instead of a second pass over the
+//! output. Weights stay in PyTorch's `[out, in]` layout. Every summation
+//! order depends only on the shapes, so results are bit-reproducible.
 
 use std::any::TypeId;
 use std::cell::RefCell;
@@ -134,6 +135,36 @@ impl<'a, T> ViewMut<'a, T> {
 pub(crate) const BACKEND: &str =
     "own AVX-512 f32 kernels (gemm 0.19 for f64 / fallback), no threads";
 
+/// What happens to each output element after its last product term, in a
+/// fused pass: `c[i, j] = act(c[i, j] + bias[j])` with the same IEEE
+/// operations as [`crate::Linear`]'s separate bias-and-activation pass
+/// (an `f32` add, then ReLU as `max(x, 0)`), so the bits are the same; the
+/// output is then written once instead of written, re-read and rewritten.
+#[derive(Clone, Copy)]
+pub(crate) struct Epilogue<'a, T> {
+    /// One bias per output column.
+    pub bias: &'a [T],
+    /// Whether ReLU follows the bias.
+    pub relu: bool,
+}
+
+/// `c (+)= a · b` followed by `epilogue` when that can be fused into the
+/// product's last pass over `c` (the f32 broadcast kernels); `false` when
+/// it was not applied, and the caller must apply it.
+///
+/// # Panics
+/// If the shapes do not agree or the bias is not `c.cols` long.
+pub(crate) fn matmul_fused<T: Float>(
+    c: ViewMut<'_, T>,
+    a: View<'_, T>,
+    b: View<'_, T>,
+    accumulate: bool,
+    epilogue: Epilogue<'_, T>,
+) -> bool {
+    assert_eq!(epilogue.bias.len(), c.cols, "bias length differs");
+    matmul_with(c, a, b, accumulate, None, Some(epilogue))
+}
+
 /// `c = a · b`, or `c += a · b` when `accumulate`.
 ///
 /// # Panics
@@ -144,7 +175,7 @@ pub(crate) fn matmul<T: Float>(
     b: View<'_, T>,
     accumulate: bool,
 ) {
-    matmul_with(c, a, b, accumulate, None);
+    matmul_with(c, a, b, accumulate, None, None);
 }
 
 /// [`matmul`] on the `gemm` crate alone: the reference the bench's peak is
@@ -155,23 +186,25 @@ pub(crate) fn matmul_gemm_crate<T: Float>(
     b: View<'_, T>,
     accumulate: bool,
 ) {
-    matmul_with(c, a, b, accumulate, Some(None));
+    matmul_with(c, a, b, accumulate, Some(None), None);
 }
 
 /// [`matmul`], optionally forcing one f32 kernel (tests) or the `gemm`
-/// crate (`Some(None)`).
+/// crate (`Some(None)`), with an epilogue to fuse if possible; whether it
+/// was applied.
 fn matmul_with<T: Float>(
     mut c: ViewMut<'_, T>,
     a: View<'_, T>,
     b: View<'_, T>,
     accumulate: bool,
     force: Option<Option<Kernel>>,
-) {
+    epilogue: Option<Epilogue<'_, T>>,
+) -> bool {
     assert_eq!(a.cols, b.rows, "inner dimensions differ");
     assert_eq!((c.rows, c.cols), (a.rows, b.cols), "output shape differs");
     let (m, k, n) = (a.rows, a.cols, b.cols);
     if m == 0 || n == 0 {
-        return;
+        return epilogue.is_none();
     }
     if k == 0 {
         if !accumulate {
@@ -181,23 +214,25 @@ fn matmul_with<T: Float>(
                 }
             }
         }
-        return;
+        return epilogue.is_none();
     }
     if TypeId::of::<T>() == TypeId::of::<f32>() && force != Some(None) {
-        // SAFETY: `T` is `f32` (checked just above), so `ViewMut<T>` and
-        // `View<T>` are exactly `ViewMut<f32>` and `View<f32>`.
-        let (c32, a32, b32) = unsafe {
+        // SAFETY: `T` is `f32` (checked just above), so `ViewMut<T>`,
+        // `View<T>` and `Epilogue<T>` are exactly their `f32` versions.
+        let (c32, a32, b32, e32) = unsafe {
             (
                 &mut *(&raw mut c).cast::<ViewMut<'_, f32>>(),
                 &*(&raw const a).cast::<View<'_, f32>>(),
                 &*(&raw const b).cast::<View<'_, f32>>(),
+                *(&raw const epilogue).cast::<Option<Epilogue<'_, f32>>>(),
             )
         };
-        if matmul_f32(c32, a32, b32, accumulate, force.flatten()) {
-            return;
+        if let Some(fused) = matmul_f32(c32, a32, b32, accumulate, force.flatten(), e32) {
+            return fused;
         }
     }
     gemm_crate(c, a, b, accumulate);
+    epilogue.is_none()
 }
 
 /// The portable path: the `gemm` crate (allocates its packing buffers).
@@ -305,17 +340,19 @@ impl Raw {
     }
 }
 
-/// `c (+)= a · b` for f32 on the AVX-512 kernels; `false` (nothing written)
-/// when the CPU or the layout is not supported.
+/// `c (+)= a · b` for f32 on the AVX-512 kernels, with `epilogue` fused
+/// when the kernel can; `None` (nothing written) when the CPU or the layout
+/// is not supported, else whether the epilogue was applied.
 fn matmul_f32(
     c: &mut ViewMut<'_, f32>,
     a: &View<'_, f32>,
     b: &View<'_, f32>,
     accumulate: bool,
     force: Option<Kernel>,
-) -> bool {
+    epilogue: Option<Epilogue<'_, f32>>,
+) -> Option<bool> {
     if !have_avx512() {
-        return false;
+        return None;
     }
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let (mut ra, mut rb) = (
@@ -340,12 +377,13 @@ fn matmul_f32(
                 (m, n, crs, ccs) = (n, m, ccs, crs);
             }
             if ra.cs != 1 || rb.rs != 1 {
-                return false;
+                return None;
             }
             // SAFETY: AVX-512F is present; the views were bounds-checked for
             // these shapes and strides, and `c` is a unique, self-disjoint
             // borrow (see `matmul`).
             unsafe { avx512::dot_gemm(m, k, n, ra, rb, cptr, crs, ccs, accumulate) };
+            Some(epilogue.is_none())
         }
         Kernel::Bcast | Kernel::BcastT => {
             if kernel == Kernel::BcastT {
@@ -353,13 +391,21 @@ fn matmul_f32(
                 (m, n, crs, ccs) = (n, m, ccs, crs);
             }
             if ccs != 1 && n > 1 {
-                return false;
+                return None;
             }
-            // SAFETY: as above.
-            unsafe { avx512::bcast_gemm(m, k, n, ra, rb, cptr, crs, accumulate) };
+            // The bias runs along the columns of `c`, so only the
+            // untransposed product can fuse it.
+            let fuse = epilogue
+                .filter(|_| kernel == Kernel::Bcast)
+                .map(|e| avx512::Fused {
+                    bias: e.bias.as_ptr(),
+                    relu: e.relu,
+                });
+            // SAFETY: as above; the bias has `n` elements (`matmul_fused`).
+            unsafe { avx512::bcast_gemm(m, k, n, ra, rb, cptr, crs, accumulate, fuse) };
+            Some(epilogue.is_none() || fuse.is_some())
         }
     }
-    true
 }
 
 /// Which f32 kernel runs a product.
@@ -429,6 +475,7 @@ mod avx512 {
         ldc: usize,
         mask: [__mmask16; 8],
         load_c: bool,
+        fused: Option<Fused>,
     ) {
         let mut acc = [[_mm512_setzero_ps(); NV]; M];
         // SAFETY (whole body): addresses as promised by the caller.
@@ -440,8 +487,8 @@ mod avx512 {
                     }
                 }
             }
-            let (mut ap, mut bp) = (a, b);
-            for _ in 0..kc {
+            // One step of `k`: the rank-1 update by `A[:, p]` and `B[p, :]`.
+            let step = |acc: &mut [[__m512; NV]; M], ap: *const f32, bp: *const f32| {
                 let mut bv = [_mm512_setzero_ps(); NV];
                 for (v, x) in bv.iter_mut().enumerate() {
                     *x = _mm512_loadu_ps(bp.add(16 * v));
@@ -452,8 +499,34 @@ mod avx512 {
                         *x = _mm512_fmadd_ps(av, bb, *x);
                     }
                 }
-                ap = ap.add(lda);
-                bp = bp.add(ldb);
+            };
+            // Two steps per trip of the loop: the kernel alone runs ~10 %
+            // faster in L1 than with one (measured). Each accumulator still
+            // sees `p = 0, 1, 2, …` in order, so the sums are the same.
+            let (mut ap, mut bp) = (a, b);
+            for _ in 0..kc / 2 {
+                step(&mut acc, ap, bp);
+                step(&mut acc, ap.add(lda), bp.add(ldb));
+                ap = ap.add(2 * lda);
+                bp = bp.add(2 * ldb);
+            }
+            if kc % 2 == 1 {
+                step(&mut acc, ap, bp);
+            }
+            if let Some(f) = fused {
+                // The separate pass's operations: `x + bias`, then
+                // `max(x, 0)` with zero as the second operand (what the
+                // compiled `f32::max(x, 0.0)` is: zero for NaN and −0).
+                let bias: [__m512; NV] =
+                    std::array::from_fn(|v| _mm512_maskz_loadu_ps(mask[v], f.bias.add(16 * v)));
+                for row in acc.iter_mut() {
+                    for (x, &b) in row.iter_mut().zip(&bias) {
+                        *x = _mm512_add_ps(*x, b);
+                        if f.relu {
+                            *x = _mm512_max_ps(*x, _mm512_setzero_ps());
+                        }
+                    }
+                }
             }
             for (r, row) in acc.iter().enumerate() {
                 for (v, &x) in row.iter().enumerate() {
@@ -461,6 +534,14 @@ mod avx512 {
                 }
             }
         }
+    }
+
+    /// A fused epilogue as the kernels take it: the bias of the tile's
+    /// first column, and whether ReLU follows.
+    #[derive(Clone, Copy)]
+    pub(super) struct Fused {
+        pub bias: *const f32,
+        pub relu: bool,
     }
 
     /// Dispatches [`bcast_kernel`] on a runtime row count `1..=MR`.
@@ -480,6 +561,7 @@ mod avx512 {
         c: *mut f32,
         ldc: usize,
         load_c: bool,
+        fused: Option<Fused>,
     ) {
         let mask = [lanes(nr), lanes(nr.saturating_sub(16)), 0, 0, 0, 0, 0, 0];
         macro_rules! go {
@@ -488,11 +570,11 @@ mod avx512 {
                     $(
                         // SAFETY: `rows == $m` and the caller's contract.
                         ($m, true) => unsafe {
-                            bcast_kernel::<$m, 2>(kc, a, lda, b, ldb, c, ldc, mask, load_c)
+                            bcast_kernel::<$m, 2>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                         // SAFETY: as above.
                         ($m, false) => unsafe {
-                            bcast_kernel::<$m, 1>(kc, a, lda, b, ldb, c, ldc, mask, load_c)
+                            bcast_kernel::<$m, 1>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                     )*
                     _ => unreachable!("row block of {rows}"),
@@ -700,15 +782,19 @@ mod avx512 {
     }
 
     /// `c (+)= a · b` with `c` row-major (`c[i * ldc + j]`, any `a`, `b`
-    /// strides), BLIS-style: `A` is packed once (or read in place when its
-    /// columns are contiguous); `k` runs in passes of ≤ `KC` and `n` in
-    /// chunks, each (pass, chunk) block of `B` packed into 32-column panels
-    /// that stay in L2; for every row block of ≤ `MR` rows (sized evenly)
-    /// the `A` block stays in L1 while the micro-kernel streams the `B`
-    /// panels past it. Blocks are visited in the order `B` lies in memory
-    /// (chunks outer when `B`'s columns are contiguous, passes outer
-    /// otherwise) and the next outer block of `B` is prefetched meanwhile.
-    /// Summation order depends only on the shapes.
+    /// strides), then `fused` on the last pass, BLIS-style: `A` is packed
+    /// once (or read in place when its columns are contiguous); `k` runs in
+    /// passes of ≤ `KC` and `n` in chunks, each (pass, chunk) block of `B`
+    /// packed into 32-column panels. When `A` was packed whole (it is small
+    /// and stays in L2), each panel is packed just before use into one
+    /// L1-resident buffer and every row block of `A` streams past it; else,
+    /// the block's panels stay in L2 and for every row block of ≤ `MR` rows
+    /// (sized evenly) the `A` block stays in L1 while the micro-kernel
+    /// streams the panels past it. Blocks are visited in the order `B` lies
+    /// in memory (chunks outer when `B`'s columns are contiguous, passes
+    /// outer otherwise) and the next outer block of `B` is prefetched
+    /// meanwhile. Every output element is `Σ_p` in order `p = 0, 1, …`
+    /// whatever the order of the tiles, so results depend only on the data.
     ///
     /// # Safety
     /// AVX-512F; `a`, `b` readable and `c` writable (and self-disjoint) at
@@ -724,6 +810,7 @@ mod avx512 {
         c: *mut f32,
         ldc: usize,
         accumulate: bool,
+        fused: Option<Fused>,
     ) {
         SCRATCH.with_borrow_mut(|s| {
             let kpasses = k.div_ceil(KC);
@@ -757,6 +844,49 @@ mod avx512 {
             // One (pass, chunk) block.
             let block = |p0: usize, kc: usize, j0: usize, nc: usize, pf: &mut Prefetch| {
                 let load_c = accumulate || p0 > 0;
+                // The epilogue goes with the last pass over `k`.
+                let fused_at = |j: usize| {
+                    fused.filter(|_| p0 + kc == k).map(|f| Fused {
+                        // SAFETY: `j < n`, inside the bias.
+                        bias: unsafe { f.bias.add(j) },
+                        relu: f.relu,
+                    })
+                };
+                if pack_once {
+                    // Panel outer, rows inner: the panel stays in L1 and the
+                    // packed `A` (in L2) streams past it, which moves 12
+                    // floats per step from L2 instead of 32: 2–6 % faster at
+                    // the 100-row shapes (measured), a few % slower when `A` is
+                    // read in place (so not then).
+                    for jj in (0..nc).step_by(NR) {
+                        let nr = (nc - jj).min(NR);
+                        // SAFETY: in bounds of `b` (caller) and of the
+                        // scratch (one panel of `kmax × 32`).
+                        unsafe { pack_b(b, p0, kc, j0 + jj, nr, pb) };
+                        for (i, rows) in balanced(m, blocks) {
+                            pf.step();
+                            // SAFETY: the tile is inside `c`, the `A` block
+                            // inside the packed scratch, the panel holds
+                            // `kc × 32` floats.
+                            unsafe {
+                                bcast_tile(
+                                    rows,
+                                    nr,
+                                    kc,
+                                    pa.add(p0 * m + i * kc),
+                                    rows,
+                                    pb,
+                                    NR,
+                                    c.add(i * ldc + j0 + jj),
+                                    ldc,
+                                    load_c,
+                                    fused_at(j0 + jj),
+                                )
+                            };
+                        }
+                    }
+                    return;
+                }
                 for (q, jj) in (0..nc).step_by(NR).enumerate() {
                     // SAFETY: in bounds of `b` (caller) and of the scratch.
                     unsafe { pack_b(b, p0, kc, j0 + jj, (nc - jj).min(NR), pb.add(q * kc * NR)) };
@@ -789,6 +919,7 @@ mod avx512 {
                                 c.add(i * ldc + j0 + jj),
                                 ldc,
                                 load_c,
+                                fused_at(j0 + jj),
                             )
                         };
                     }
@@ -946,8 +1077,15 @@ mod avx512 {
         _: *mut f32,
         _: usize,
         _: bool,
+        _: Option<Fused>,
     ) {
         unreachable!("AVX-512 is x86-64 only")
+    }
+
+    #[derive(Clone, Copy)]
+    pub(super) struct Fused {
+        pub bias: *const f32,
+        pub relu: bool,
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -1100,8 +1238,15 @@ mod tests {
                     for accumulate in [false, true] {
                         let mut c = c0.data.clone();
                         let mut cv = ViewMut::new(&mut c, c0.offset, m, n, c0.rs, c0.cs);
-                        let ran =
-                            matmul_f32(&mut cv, &a.view(m, k), &b.view(k, n), accumulate, kernel);
+                        let ran = matmul_f32(
+                            &mut cv,
+                            &a.view(m, k),
+                            &b.view(k, n),
+                            accumulate,
+                            kernel,
+                            None,
+                        )
+                        .is_some();
                         // Every layout here has a unit-stride output, which the
                         // broadcast kernels (and the automatic choice) accept.
                         assert!(
@@ -1161,6 +1306,111 @@ mod tests {
         assert!(
             ran_fast > 0 || !have_avx512(),
             "the AVX-512 kernels never ran"
+        );
+    }
+
+    /// The fused bias and ReLU give the bits of the separate pass they
+    /// replace (`matmul`, then `+= bias` and `Activation::forward`), also
+    /// on zeros of either sign, infinities, subnormals and NaNs, with and
+    /// without subnormals flushed, overwriting and accumulating.
+    #[test]
+    fn fused_epilogue_matches_the_separate_pass() {
+        let specials = [
+            -0.0,
+            0.0,
+            f32::NAN,
+            -f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1e-40,
+            -1e-40,
+            f32::MIN_POSITIVE,
+        ];
+        let (mut seed, mut fused_runs) = (50, 0);
+        for &(m, k, n) in &[
+            (13, 17, 40),
+            (40, 17, 40),
+            (100, 300, 50),
+            (30, 600, 33),
+            (1, 5, 20),
+        ] {
+            for flush in [false, true] {
+                for relu in [false, true] {
+                    for accumulate in [false, true] {
+                        seed += 1;
+                        let mut a = operand(m, k, false, seed);
+                        let b = operand(k, n, true, seed + 100);
+                        let mut c0 = operand(m, n, false, seed + 200);
+                        let mut bias = operand(1, n, false, seed + 300).data[3..3 + n].to_vec();
+                        // Specials where they reach whole outputs: a zero or
+                        // special row of `A`, special starting values and biases.
+                        for (q, &x) in specials.iter().enumerate() {
+                            let i = q % m;
+                            let j = (7 * q) % n;
+                            let row = a.offset + i * a.rs;
+                            if q % 3 == 0 {
+                                a.data[row..row + k].fill(0.0);
+                            } else {
+                                a.data[row + q % k] = x;
+                            }
+                            c0.data[c0.offset + i * c0.rs + j] = x;
+                            bias[j] = x;
+                            bias[(j + 1) % n] = -0.0;
+                            c0.data[c0.offset + ((i + 1) % m) * c0.rs + j] = -0.0;
+                        }
+                        let _flush = flush.then(crate::denormal::FlushSubnormals::new);
+                        let mut want = c0.data.clone();
+                        matmul(
+                            ViewMut::new(&mut want, c0.offset, m, n, c0.rs, 1),
+                            a.view(m, k),
+                            b.view(k, n),
+                            accumulate,
+                        );
+                        let act = if relu {
+                            crate::Activation::Relu
+                        } else {
+                            crate::Activation::Identity
+                        };
+                        for i in 0..m {
+                            let row = &mut want[c0.offset + i * c0.rs..][..n];
+                            row.iter_mut().zip(&bias).for_each(|(v, &b)| *v += b);
+                            act.forward(row);
+                        }
+                        let mut got = c0.data.clone();
+                        let fused = matmul_fused(
+                            ViewMut::new(&mut got, c0.offset, m, n, c0.rs, 1),
+                            a.view(m, k),
+                            b.view(k, n),
+                            accumulate,
+                            Epilogue { bias: &bias, relu },
+                        );
+                        if !fused {
+                            assert!(!have_avx512() || m < 16, "{m}×{k}×{n}: not fused");
+                            continue;
+                        }
+                        fused_runs += 1;
+                        // Where two NaNs meet, which one's sign and payload
+                        // survives depends on the operand order the compiler
+                        // picks (it may commute an add or a multiply-add),
+                        // in the separate pass as in the kernels; NaN-ness
+                        // itself, and every other bit, must agree.
+                        let same =
+                            |x: f32, y: f32| x.to_bits() == y.to_bits() || x.is_nan() && y.is_nan();
+                        let bad = (0..got.len()).find(|&x| !same(got[x], want[x]));
+                        assert!(
+                            bad.is_none(),
+                            "{m}×{k}×{n} relu {relu} acc {accumulate} flush {flush}: at {bad:?} \
+                             {:?} vs {:?}",
+                            bad.map(|x| (got[x], got[x].to_bits(), c0.data[x])),
+                            bad.map(|x| (want[x], want[x].to_bits())),
+                        );
+                    }
+                }
+            }
+        }
+        assert!(
+            fused_runs >= 24 || !have_avx512(),
+            "fused {fused_runs} times"
         );
     }
 
@@ -1268,7 +1518,14 @@ mod perf {
                 for (which, force) in [None, Some(None)].into_iter().enumerate() {
                     let t = Instant::now();
                     for _ in 0..inner {
-                        matmul_with(ViewMut::new(&mut c, 0, m, n, n, 1), av, bv, false, force);
+                        matmul_with(
+                            ViewMut::new(&mut c, 0, m, n, n, 1),
+                            av,
+                            bv,
+                            false,
+                            force,
+                            None,
+                        );
                     }
                     let s = t.elapsed().as_secs_f64() / inner as f64;
                     best[which] = best[which].min(s);

@@ -242,13 +242,21 @@ impl<T: Float> Mlp<T> {
             let (before, after) = self.outputs.split_at_mut(l);
             let y = &mut after[0];
             let layer = &self.layers[l];
+            // The bias and activation go with the layer's last input block.
+            let external = !self.layer_inputs[l].is_empty();
+            let finish = Some(self.activations[l]);
             if l > 0 {
-                layer.forward_block(0, &before[l - 1], y, false);
+                layer.forward_block(0, &before[l - 1], y, false, finish.filter(|_| !external));
             }
-            if !self.layer_inputs[l].is_empty() {
-                layer.forward_block(usize::from(l > 0), &self.layer_input_cache[l], y, l > 0);
+            if external {
+                layer.forward_block(
+                    usize::from(l > 0),
+                    &self.layer_input_cache[l],
+                    y,
+                    l > 0,
+                    finish,
+                );
             }
-            layer.add_bias_and_activate(y, self.activations[l]);
         }
         self.output()
     }
