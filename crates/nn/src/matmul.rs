@@ -790,7 +790,8 @@ mod avx512 {
     /// L1-resident buffer and every row block of `A` streams past it; else,
     /// the block's panels stay in L2 and for every row block of ≤ `MR` rows
     /// (sized evenly) the `A` block stays in L1 while the micro-kernel
-    /// streams the panels past it. Blocks are visited in the order `B` lies
+    /// streams the panels past it (all passes of one row block in a row
+    /// when the whole packed `B` fits in L2). Blocks are visited in the order `B` lies
     /// in memory (chunks outer when `B`'s columns are contiguous, passes
     /// outer otherwise) and the next outer block of `B` is prefetched
     /// meanwhile. Every output element is `Σ_p` in order `p = 0, 1, …`
@@ -821,10 +822,16 @@ mod avx512 {
             let ncmax = if nt { NC_T } else { NC };
             let nchunks = n.div_ceil(ncmax);
             let chunk = n.div_ceil(nchunks).next_multiple_of(NR);
-            let pb = lines(&mut s.b, kmax * chunk);
             let blocks = m.div_ceil(MR);
             // A small `A` is packed once; a large one block by block.
             let pack_once = !a_direct && m * k <= 1 << 17;
+            // A large `A` against a `B` whose every pass fits in L2 at once
+            // (1000 × 400 × 300): `B` is packed whole and each row block
+            // runs all its passes, so its stripe of `C` is reloaded from L1
+            // between passes instead of from L3 (`C` is 1.2 MB).
+            let rows_outer =
+                !a_direct && !pack_once && kpasses > 1 && nchunks == 1 && k * chunk <= 1 << 18;
+            let pb = lines(&mut s.b, if rows_outer { k } else { kmax } * chunk);
             let pa = if a_direct {
                 std::ptr::null_mut()
             } else if pack_once {
@@ -926,7 +933,56 @@ mod avx512 {
                 }
             };
             let chunks = || (0..n).step_by(chunk).map(|j0| (j0, (n - j0).min(chunk)));
-            if nt {
+            if rows_outer {
+                // Pass `p0` of `B` at `pb + p0 * chunk`, in 32-column panels.
+                for (p0, kc) in balanced(k, kpasses) {
+                    for (q, jj) in (0..n).step_by(NR).enumerate() {
+                        // SAFETY: in bounds of `b` (caller) and of the
+                        // scratch (`k × chunk` floats).
+                        unsafe {
+                            pack_b(
+                                b,
+                                p0,
+                                kc,
+                                jj,
+                                (n - jj).min(NR),
+                                pb.add(p0 * chunk + q * kc * NR),
+                            )
+                        };
+                    }
+                }
+                for (i, rows) in balanced(m, blocks) {
+                    for (p0, kc) in balanced(k, kpasses) {
+                        // SAFETY: in bounds of `a` and of the scratch.
+                        unsafe { pack_a(a, i, rows, p0, kc, pa) };
+                        let last = p0 + kc == k;
+                        for (q, jj) in (0..n).step_by(NR).enumerate() {
+                            let fused = fused.filter(|_| last).map(|f| Fused {
+                                // SAFETY: `jj < n`, inside the bias.
+                                bias: unsafe { f.bias.add(jj) },
+                                relu: f.relu,
+                            });
+                            // SAFETY: the tile is inside `c`; the panel holds
+                            // `kc × 32` floats.
+                            unsafe {
+                                bcast_tile(
+                                    rows,
+                                    (n - jj).min(NR),
+                                    kc,
+                                    pa,
+                                    rows,
+                                    pb.add(p0 * chunk + q * kc * NR),
+                                    NR,
+                                    c.add(i * ldc + jj),
+                                    ldc,
+                                    accumulate || p0 > 0,
+                                    fused,
+                                )
+                            };
+                        }
+                    }
+                }
+            } else if nt {
                 // `B = Wᵀ`: a chunk of columns is a run of rows of `W`.
                 let mut it = chunks().peekable();
                 while let Some((j0, nc)) = it.next() {
@@ -1211,6 +1267,7 @@ mod tests {
             (1000, 17, 100),
             (11, 1000, 47),
             (1000, 750, 3),
+            (400, 400, 50),
         ];
         let kernels = [
             None,
@@ -1332,6 +1389,7 @@ mod tests {
             (40, 17, 40),
             (100, 300, 50),
             (30, 600, 33),
+            (400, 400, 50),
             (1, 5, 20),
         ] {
             for flush in [false, true] {
@@ -1409,7 +1467,7 @@ mod tests {
             }
         }
         assert!(
-            fused_runs >= 24 || !have_avx512(),
+            fused_runs >= 32 || !have_avx512(),
             "fused {fused_runs} times"
         );
     }
@@ -1480,6 +1538,8 @@ mod perf {
             ("dec 1000x750x750 NT", 1000, 750, 750, false, true),
             ("head 1000x750x3 NT", 1000, 750, 3, false, true),
             ("crit 100x400x300 NT", 100, 400, 300, false, true),
+            ("crit 1000x400x300 NT", 1000, 400, 300, false, true),
+            ("crit 1000x14x400 NT", 1000, 14, 400, false, true),
         ];
         let reps: usize = std::env::var("REPS")
             .ok()
