@@ -219,6 +219,36 @@ impl<T: Float> Linear<T> {
         }
     }
 
+    /// Turns `g` from the gradient of the outputs `y` into that of the
+    /// pre-activations (`activation.backward`) and sums it into the bias
+    /// gradient, row by row in one pass while the row is in cache: the
+    /// same element operations, in the same order, as the two passes.
+    pub(crate) fn backward_activation_and_bias(
+        &mut self,
+        activation: Activation,
+        y: &Matrix<T>,
+        g: &mut Matrix<T>,
+    ) {
+        assert_eq!(
+            g.cols(),
+            self.out_features,
+            "output gradient has the wrong width"
+        );
+        assert_eq!(
+            y.shape(),
+            g.shape(),
+            "activation output and gradient differ in shape"
+        );
+        self.grad_bias.fill(T::ZERO);
+        for r in 0..g.rows() {
+            let row = g.row_mut(r);
+            activation.backward(y.row(r), row);
+            for (b, &d) in self.grad_bias.iter_mut().zip(&*row) {
+                *b += d;
+            }
+        }
+    }
+
     /// Weight gradient of block `k`, `dW_k = dyᵀ · x`, and its input
     /// gradient `dx = dy · W_k`.
     fn backward_block(&mut self, k: usize, x: &Matrix<T>, dy: &Matrix<T>, dx: &mut Matrix<T>) {

@@ -284,9 +284,8 @@ impl<T: Float> Mlp<T> {
         for l in (0..self.layers.len()).rev() {
             let (below, here) = self.grad_outputs.split_at_mut(l);
             let g = &mut here[0];
-            self.activations[l].backward(self.outputs[l].as_slice(), g.as_mut_slice());
             let layer = &mut self.layers[l];
-            layer.backward_bias(g);
+            layer.backward_activation_and_bias(self.activations[l], &self.outputs[l], g);
             if l > 0 {
                 layer.backward_block_params(0, &self.outputs[l - 1], g);
                 layer.backward_block_input(0, g, &mut below[l - 1]);
