@@ -242,13 +242,21 @@ impl<T: Float> Mlp<T> {
             let (before, after) = self.outputs.split_at_mut(l);
             let y = &mut after[0];
             let layer = &self.layers[l];
+            // The bias and activation go with the layer's last input block.
+            let external = !self.layer_inputs[l].is_empty();
+            let finish = Some(self.activations[l]);
             if l > 0 {
-                layer.forward_block(0, &before[l - 1], y, false);
+                layer.forward_block(0, &before[l - 1], y, false, finish.filter(|_| !external));
             }
-            if !self.layer_inputs[l].is_empty() {
-                layer.forward_block(usize::from(l > 0), &self.layer_input_cache[l], y, l > 0);
+            if external {
+                layer.forward_block(
+                    usize::from(l > 0),
+                    &self.layer_input_cache[l],
+                    y,
+                    l > 0,
+                    finish,
+                );
             }
-            layer.add_bias_and_activate(y, self.activations[l]);
         }
         self.output()
     }
@@ -276,9 +284,8 @@ impl<T: Float> Mlp<T> {
         for l in (0..self.layers.len()).rev() {
             let (below, here) = self.grad_outputs.split_at_mut(l);
             let g = &mut here[0];
-            self.activations[l].backward(self.outputs[l].as_slice(), g.as_mut_slice());
             let layer = &mut self.layers[l];
-            layer.backward_bias(g);
+            layer.backward_activation_and_bias(self.activations[l], &self.outputs[l], g);
             if l > 0 {
                 layer.backward_block_params(0, &self.outputs[l - 1], g);
                 layer.backward_block_input(0, g, &mut below[l - 1]);
