@@ -96,7 +96,7 @@ struct BatchArgs {
 
 /// A listing piped into `head` ends quietly when the pipe closes, as Unix
 /// tools do (Rust ignores SIGPIPE, so `println!` would panic). Not for `run`
-/// and `batch`, whose work must not die with a closed pipe.
+/// and `batch SPEC`, whose work must not die with a closed pipe.
 fn quit_on_closed_pipe() {
     // SAFETY: resetting a signal to its default disposition, before any
     // other thread exists.
@@ -110,7 +110,12 @@ fn main() -> ExitCode {
         .format_timestamp(None)
         .init();
     let cli = Cli::parse();
-    if !matches!(cli.command, Command::Run(_) | Command::Batch(_)) {
+    // `batch info` and `batch export` are listings; `batch SPEC` generates.
+    let works = matches!(
+        cli.command,
+        Command::Run(_) | Command::Batch(BatchArgs { command: None, .. })
+    );
+    if !works {
         quit_on_closed_pipe();
     }
     let result = match cli.command {
