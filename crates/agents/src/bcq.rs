@@ -289,17 +289,17 @@ impl Bcq {
         let (n, max) = (c.n_target, self.dims.max_action as f32);
         repeat_rows(&self.batch.next_state, n, &mut self.next_rep);
         let sampled = self.vae.decode(&self.next_rep, &mut self.rng);
-        let xi = self.actor.target().forward(&[&self.next_rep, sampled]);
+        let xi = self.actor.target().predict(&[&self.next_rep, sampled]);
         perturb(sampled, xi, max, &mut self.perturbed, None);
         let q1 = self
             .critic1
             .target()
-            .forward(&[&self.next_rep, &self.perturbed]);
+            .predict(&[&self.next_rep, &self.perturbed]);
         self.next_q1.copy_from(q1);
         let q2 = self
             .critic2
             .target()
-            .forward(&[&self.next_rep, &self.perturbed]);
+            .predict(&[&self.next_rep, &self.perturbed]);
         soft_clipped_double_q_target(
             &self.next_q1,
             q2,

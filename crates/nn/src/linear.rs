@@ -3,7 +3,7 @@
 
 use rand::{Rng, RngExt};
 
-use crate::matmul::{Epilogue, View, ViewMut, matmul, matmul_fused};
+use crate::matmul::{Epilogue, PackedB, View, ViewMut, matmul, matmul_fused, matmul_packed};
 use crate::{Activation, Float, Matrix, Parameters};
 
 /// A fully connected layer with PyTorch's `nn.Linear` parameter layout
@@ -168,6 +168,32 @@ impl<T: Float> Linear<T> {
         accumulate: bool,
         finish: Option<Activation>,
     ) {
+        self.forward_block_packed(k, x, y, accumulate, finish, None);
+    }
+
+    /// Packs `W_kᵀ` for several [`Linear::forward_block_packed`] calls
+    /// with the same weights.
+    pub(crate) fn pack_block(&self, k: usize, dst: &mut PackedB) {
+        dst.pack(self.weight_t(k));
+    }
+
+    /// `W_kᵀ` as the `B` operand of the forward product.
+    fn weight_t(&self, k: usize) -> View<'_, T> {
+        let (width, n) = (self.blocks[k], self.out_features);
+        View::new(&self.weight, self.offsets[k], n, width, self.in_features, 1).t()
+    }
+
+    /// [`Linear::forward_block`] with `W_kᵀ` possibly packed already
+    /// ([`Linear::pack_block`]): the same bits, without packing it again.
+    pub(crate) fn forward_block_packed(
+        &self,
+        k: usize,
+        x: &Matrix<T>,
+        y: &mut Matrix<T>,
+        accumulate: bool,
+        finish: Option<Activation>,
+        packed: Option<&PackedB>,
+    ) {
         if !accumulate {
             y.resize(x.rows(), self.out_features);
         }
@@ -179,18 +205,28 @@ impl<T: Float> Linear<T> {
             "input block {k} has the wrong row count"
         );
         let (m, n) = (x.rows(), self.out_features);
-        let wt = View::new(&self.weight, self.offsets[k], n, width, self.in_features, 1).t();
+        let wt = self.weight_t(k);
         let xv = View::new(x.as_slice(), 0, m, width, width, 1);
         let yv = ViewMut::new(y.as_mut_slice(), 0, m, n, n, 1);
+        let product = |yv, epilogue| match packed {
+            Some(p) => matmul_packed(yv, xv, wt, p, accumulate, epilogue),
+            None => match epilogue {
+                Some(e) => matmul_fused(yv, xv, wt, accumulate, e),
+                None => {
+                    matmul(yv, xv, wt, accumulate);
+                    true
+                }
+            },
+        };
         let Some(activation) = finish else {
-            matmul(yv, xv, wt, accumulate);
+            product(yv, None);
             return;
         };
         let relu = match activation {
             Activation::Identity => false,
             Activation::Relu => true,
             _ => {
-                matmul(yv, xv, wt, accumulate);
+                product(yv, None);
                 self.add_bias_and_activate(y, activation);
                 return;
             }
@@ -199,7 +235,7 @@ impl<T: Float> Linear<T> {
             bias: &self.bias,
             relu,
         };
-        if !matmul_fused(yv, xv, wt, accumulate, epilogue) {
+        if !product(yv, Some(epilogue)) {
             self.add_bias_and_activate(y, activation);
         }
     }

@@ -189,6 +189,142 @@ pub(crate) fn matmul_gemm_crate<T: Float>(
     matmul_with(c, a, b, accumulate, Some(None), None);
 }
 
+/// The `B` operand of several products packed once, in the panels the
+/// f32 broadcast kernel reads, so that the products (the row blocks of one
+/// batch in [`crate::Mlp::predict`]) do not each pack it again. The panels
+/// are what [`matmul`] would pack itself, so the results are the same bits.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub(crate) struct PackedB {
+    data: Vec<Line>,
+    /// Shape of the packed `B` (`k × n`); `None` when nothing is packed
+    /// (no AVX-512, not `f32`), and the products fall back to [`matmul`].
+    shape: Option<(usize, usize)>,
+}
+
+impl std::fmt::Debug for Line {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Line")
+    }
+}
+
+impl PartialEq for Line {
+    fn eq(&self, other: &Self) -> bool {
+        self.0.map(f32::to_bits) == other.0.map(f32::to_bits)
+    }
+}
+
+impl PackedB {
+    /// Packs `b` (reusing this buffer) for [`matmul_packed`]; whether it did.
+    pub(crate) fn pack<T: Float>(&mut self, b: View<'_, T>) -> bool {
+        self.shape = None;
+        if TypeId::of::<T>() != TypeId::of::<f32>() || !have_avx512() || b.rows == 0 {
+            return false;
+        }
+        // SAFETY: `T` is `f32` (checked just above).
+        let b = unsafe { &*(&raw const b).cast::<View<'_, f32>>() };
+        let (k, n) = (b.rows, b.cols);
+        let width = n.next_multiple_of(NR);
+        let dst = lines(&mut self.data, k * width);
+        let raw = Raw {
+            ptr: b.data.as_ptr(),
+            rs: b.rs,
+            cs: b.cs,
+        };
+        for (p0, kc) in balanced(k, k.div_ceil(KC)) {
+            for j0 in (0..n).step_by(NR) {
+                // SAFETY: AVX-512F is present; the view was bounds-checked and
+                // the scratch holds `k × width` floats.
+                unsafe {
+                    avx512::pack_b(
+                        raw,
+                        p0,
+                        kc,
+                        j0,
+                        (n - j0).min(NR),
+                        dst.add(packed_panel(p0, kc, j0, width)),
+                    )
+                };
+            }
+        }
+        self.shape = Some((k, n));
+        true
+    }
+}
+
+/// Offset in a [`PackedB`] of the panel of columns `j0 .. j0 + 32` in the
+/// pass over depths `p0 .. p0 + kc` (passes one after another, each
+/// `kc × width` floats in 32-column panels).
+fn packed_panel(p0: usize, kc: usize, j0: usize, width: usize) -> usize {
+    p0 * width + (j0 / NR) * kc * NR
+}
+
+/// [`matmul_fused`] (or [`matmul`] without an epilogue) with `b` also
+/// given packed: the packed panels are used when the broadcast kernel runs
+/// the product with `A` packed whole, else `b` is packed as usual. Whether
+/// the epilogue was applied.
+///
+/// # Panics
+/// If the shapes do not agree, or `packed` holds another shape of `B`.
+pub(crate) fn matmul_packed<T: Float>(
+    c: ViewMut<'_, T>,
+    a: View<'_, T>,
+    b: View<'_, T>,
+    packed: &PackedB,
+    accumulate: bool,
+    epilogue: Option<Epilogue<'_, T>>,
+) -> bool {
+    if let Some(shape) = packed.shape {
+        assert_eq!(shape, (b.rows, b.cols), "packed B has another shape");
+        assert_eq!(a.cols, b.rows, "inner dimensions differ");
+        assert_eq!((c.rows, c.cols), (a.rows, b.cols), "output shape differs");
+        if let Some(e) = &epilogue {
+            assert_eq!(e.bias.len(), c.cols, "bias length differs");
+        }
+        let (m, k, n) = (a.rows, a.cols, b.cols);
+        let ra = Raw {
+            ptr: a.data.as_ptr().cast(),
+            rs: a.rs,
+            cs: a.cs,
+        };
+        let rb = Raw {
+            ptr: b.data.as_ptr().cast(),
+            rs: b.rs,
+            cs: b.cs,
+        };
+        if m > 0
+            && c.cs == 1
+            && a_packed_whole(m, k, &ra)
+            && choose(m, k, n, &ra, &rb, c.rs, c.cs) == Kernel::Bcast
+        {
+            // `T` is `f32`: only then is `packed.shape` set.
+            let fused = epilogue.map(|e| avx512::Fused {
+                bias: e.bias.as_ptr().cast(),
+                relu: e.relu,
+            });
+            // SAFETY: AVX-512F is present (`PackedB::pack`); the views were
+            // bounds-checked for these shapes and strides, `c` is a unique,
+            // self-disjoint borrow, the bias has `n` elements, and `packed`
+            // holds `b`'s panels for `A` packed whole.
+            unsafe {
+                avx512::bcast_gemm(
+                    m,
+                    k,
+                    n,
+                    ra,
+                    rb,
+                    c.data.as_mut_ptr().cast(),
+                    c.rs,
+                    accumulate,
+                    fused,
+                    packed.data.as_ptr().cast(),
+                )
+            };
+            return true;
+        }
+    }
+    matmul_with(c, a, b, accumulate, None, epilogue)
+}
+
 /// [`matmul`], optionally forcing one f32 kernel (tests) or the `gemm`
 /// crate (`Some(None)`), with an epilogue to fuse if possible; whether it
 /// was applied.
@@ -310,6 +446,12 @@ fn lines(buf: &mut Vec<Line>, floats: usize) -> *mut f32 {
     buf.as_mut_ptr().cast()
 }
 
+/// Whether products of `T` run on this module's own f32 kernels, whose
+/// every summation order depends only on `k` (not on the row count).
+pub(crate) fn own_f32_kernels<T: Float>() -> bool {
+    TypeId::of::<T>() == TypeId::of::<f32>() && have_avx512()
+}
+
 /// Whether the AVX-512 kernels can run here (`std` caches the CPUID probe).
 fn have_avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -402,7 +544,20 @@ fn matmul_f32(
                     relu: e.relu,
                 });
             // SAFETY: as above; the bias has `n` elements (`matmul_fused`).
-            unsafe { avx512::bcast_gemm(m, k, n, ra, rb, cptr, crs, accumulate, fuse) };
+            unsafe {
+                avx512::bcast_gemm(
+                    m,
+                    k,
+                    n,
+                    ra,
+                    rb,
+                    cptr,
+                    crs,
+                    accumulate,
+                    fuse,
+                    std::ptr::null(),
+                )
+            };
             Some(epilogue.is_none() || fuse.is_some())
         }
     }
@@ -437,16 +592,24 @@ fn choose(m: usize, _k: usize, n: usize, a: &Raw, b: &Raw, crs: usize, ccs: usiz
     }
 }
 
+/// Whether the broadcast kernel packs all of `A` (`m × k`) at once: it is
+/// small enough to stay in L2 and its columns are not contiguous.
+fn a_packed_whole(m: usize, k: usize, a: &Raw) -> bool {
+    !(a.rs == 1 && m > 1) && m * k <= 1 << 17
+}
+
 /// Splits `0..len` into `parts` contiguous ranges whose sizes differ by at
 /// most one, larger first; yields `(start, size)`.
-fn balanced(len: usize, parts: usize) -> impl Iterator<Item = (usize, usize)> {
+pub(crate) fn balanced(len: usize, parts: usize) -> impl Iterator<Item = (usize, usize)> {
     let (base, extra) = (len / parts, len % parts);
     (0..parts).map(move |i| (i * base + i.min(extra), base + usize::from(i < extra)))
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{KC, MR, NC, NC_T, NR, Raw, SCRATCH, balanced, lines};
+    use super::{
+        KC, MR, NC, NC_T, NR, Raw, SCRATCH, a_packed_whole, balanced, lines, packed_panel,
+    };
     use std::arch::x86_64::*;
 
     /// Lane mask of the first `n` (≤ 16) lanes.
@@ -628,7 +791,7 @@ mod avx512 {
     /// AVX-512F; the source elements readable, `dst` writable for `kc * 32`
     /// floats.
     #[target_feature(enable = "avx512f")]
-    unsafe fn pack_b(b: Raw, p0: usize, kc: usize, j0: usize, nr: usize, dst: *mut f32) {
+    pub(super) unsafe fn pack_b(b: Raw, p0: usize, kc: usize, j0: usize, nr: usize, dst: *mut f32) {
         // SAFETY (whole body): addresses as promised by the caller.
         unsafe {
             let src = b.ptr.add(p0 * b.rs + j0 * b.cs);
@@ -812,6 +975,7 @@ mod avx512 {
         ldc: usize,
         accumulate: bool,
         fused: Option<Fused>,
+        prepacked: *const f32,
     ) {
         SCRATCH.with_borrow_mut(|s| {
             let kpasses = k.div_ceil(KC);
@@ -824,7 +988,11 @@ mod avx512 {
             let chunk = n.div_ceil(nchunks).next_multiple_of(NR);
             let blocks = m.div_ceil(MR);
             // A small `A` is packed once; a large one block by block.
-            let pack_once = !a_direct && m * k <= 1 << 17;
+            let pack_once = a_packed_whole(m, k, &a);
+            debug_assert!(
+                prepacked.is_null() || pack_once,
+                "B prepacked but A not packed whole"
+            );
             // A large `A` against a `B` whose every pass fits in L2 at once
             // (1000 × 400 × 300): `B` is packed whole and each row block
             // runs all its passes, so its stripe of `C` is reloaded from L1
@@ -867,9 +1035,16 @@ mod avx512 {
                     // read in place (so not then).
                     for jj in (0..nc).step_by(NR) {
                         let nr = (nc - jj).min(NR);
-                        // SAFETY: in bounds of `b` (caller) and of the
-                        // scratch (one panel of `kmax × 32`).
-                        unsafe { pack_b(b, p0, kc, j0 + jj, nr, pb) };
+                        let pb = if prepacked.is_null() {
+                            // SAFETY: in bounds of `b` (caller) and of the
+                            // scratch (one panel of `kmax × 32`).
+                            unsafe { pack_b(b, p0, kc, j0 + jj, nr, pb) };
+                            pb.cast_const()
+                        } else {
+                            let width = n.next_multiple_of(NR);
+                            // SAFETY: the caller's packed `B` holds this panel.
+                            unsafe { prepacked.add(packed_panel(p0, kc, j0 + jj, width)) }
+                        };
                         for (i, rows) in balanced(m, blocks) {
                             pf.step();
                             // SAFETY: the tile is inside `c`, the `A` block
@@ -1134,7 +1309,12 @@ mod avx512 {
         _: usize,
         _: bool,
         _: Option<Fused>,
+        _: *const f32,
     ) {
+        unreachable!("AVX-512 is x86-64 only")
+    }
+
+    pub(super) unsafe fn pack_b(_: Raw, _: usize, _: usize, _: usize, _: usize, _: *mut f32) {
         unreachable!("AVX-512 is x86-64 only")
     }
 

@@ -3,6 +3,9 @@
 
 use rand::Rng;
 
+use std::ops::Range;
+
+use crate::matmul::PackedB;
 use crate::{Activation, Float, Linear, Matrix, Parameters};
 
 /// Why an [`MlpBuilder`] does not describe a network.
@@ -155,6 +158,12 @@ impl MlpBuilder {
             outputs: vec![Matrix::zeros(0, 0); n],
             grad_outputs: vec![Matrix::zeros(0, 0); n],
             input_grads: vec![Matrix::zeros(0, 0); self.inputs.len()],
+            predict: Predict {
+                inputs: vec![Matrix::zeros(0, 0); n],
+                outputs: vec![Matrix::zeros(0, 0); n],
+                packed: Vec::new(),
+                output: Matrix::zeros(0, 0),
+            },
         })
     }
 }
@@ -184,6 +193,24 @@ pub struct Mlp<T = f32> {
     outputs: Vec<Matrix<T>>,
     grad_outputs: Vec<Matrix<T>>,
     input_grads: Vec<Matrix<T>>,
+    predict: Predict<T>,
+}
+
+/// Rows per block of [`Mlp::predict`]: a multiple of the GEMM's 12-row
+/// micro-tile, small enough that a block's activations (144 × 750 floats is
+/// 432 kB) stay in L2 beside the weights and that the GEMM packs the block
+/// whole (`144 × 750 ≤ 2¹⁷` floats), which the packed weights need; larger
+/// blocks fall back to packing the weights per product.
+pub const PREDICT_ROWS: usize = 144;
+
+/// The scratch of [`Mlp::predict`]: one block's gathered inputs and layer
+/// outputs, the packed weights (per layer, per input block) and the output.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Predict<T> {
+    inputs: Vec<Matrix<T>>,
+    outputs: Vec<Matrix<T>>,
+    packed: Vec<Vec<PackedB>>,
+    output: Matrix<T>,
 }
 
 impl<T: Float> Mlp<T> {
@@ -219,6 +246,68 @@ impl<T: Float> Mlp<T> {
     /// If the number, widths or row counts of the inputs are wrong.
     pub fn forward(&mut self, inputs: &[&Matrix<T>]) -> &Matrix<T> {
         let _flush = crate::denormal::FlushSubnormals::new();
+        let rows = self.check_inputs(inputs);
+        self.run(inputs, 0..rows, false);
+        self.output()
+    }
+
+    /// The output of the last forward pass.
+    pub fn output(&self) -> &Matrix<T> {
+        &self.outputs[self.outputs.len() - 1]
+    }
+
+    /// Inference without gradients (PyTorch's `torch.no_grad()`): the
+    /// output of [`Mlp::forward`], bit for bit, for batches of any size,
+    /// computed in blocks of at most [`PREDICT_ROWS`] rows with every
+    /// weight matrix packed once for all the blocks. A block's hidden activations stay in
+    /// cache and only the output is written out, so a large batch (BCQ's
+    /// target networks on `n × 100` rows) does not stream megabytes of
+    /// activations through memory; the activations that [`Mlp::backward`]
+    /// uses are left as the last forward pass wrote them.
+    ///
+    /// # Panics
+    /// As [`Mlp::forward`].
+    pub fn predict(&mut self, inputs: &[&Matrix<T>]) -> &Matrix<T> {
+        let _flush = crate::denormal::FlushSubnormals::new();
+        let rows = self.check_inputs(inputs);
+        let mut packed = std::mem::take(&mut self.predict.packed);
+        packed.resize_with(self.layers.len(), Vec::new);
+        for (layer, blocks) in self.layers.iter().zip(&mut packed) {
+            blocks.resize_with(layer.blocks().len(), PackedB::default);
+            for (k, dst) in blocks.iter_mut().enumerate() {
+                layer.pack_block(k, dst);
+            }
+        }
+        self.predict.packed = packed;
+        let width = self.output_width();
+        let mut out = std::mem::take(&mut self.predict.output);
+        out.resize(rows, width);
+        // Blocks of equal size (never a short tail, which the GEMM would
+        // give to a kernel that sums in another order), and one block
+        // where the GEMM is not this crate's own (its order may depend on
+        // the row count).
+        let blocks = if crate::matmul::own_f32_kernels::<T>() {
+            rows.div_ceil(PREDICT_ROWS).max(1)
+        } else {
+            1
+        };
+        for (r0, len) in crate::matmul::balanced(rows, blocks) {
+            let r1 = r0 + len;
+            self.run(inputs, r0..r1, true);
+            let last = &self.predict.outputs[self.layers.len() - 1];
+            out.as_mut_slice()[r0 * width..r1 * width].copy_from_slice(last.as_slice());
+        }
+        self.predict.output = out;
+        &self.predict.output
+    }
+
+    /// The output of the last [`Mlp::predict`].
+    pub fn predicted(&self) -> &Matrix<T> {
+        &self.predict.output
+    }
+
+    /// Checks the inputs against the architecture; their row count.
+    fn check_inputs(&self, inputs: &[&Matrix<T>]) -> usize {
         assert_eq!(
             inputs.len(),
             self.input_widths.len(),
@@ -233,37 +322,41 @@ impl<T: Float> Mlp<T> {
             );
             assert_eq!(x.rows(), rows, "input {i} has the wrong row count");
         }
+        rows
+    }
+
+    /// Every layer on the input rows `rows`: into the buffers that
+    /// [`Mlp::backward`] uses, or (`predict`) into the prediction scratch
+    /// with the weights packed by [`Mlp::predict`].
+    fn run(&mut self, inputs: &[&Matrix<T>], rows: Range<usize>, predict: bool) {
+        let (cache, outputs, packed) = if predict {
+            let p = &mut self.predict;
+            (&mut p.inputs, &mut p.outputs, Some(&p.packed))
+        } else {
+            (&mut self.layer_input_cache, &mut self.outputs, None)
+        };
         for (l, ids) in self.layer_inputs.iter().enumerate() {
             if !ids.is_empty() {
-                gather(inputs, ids, &mut self.layer_input_cache[l]);
+                gather(inputs, ids, rows.clone(), &mut cache[l]);
             }
         }
         for l in 0..self.layers.len() {
-            let (before, after) = self.outputs.split_at_mut(l);
+            let (before, after) = outputs.split_at_mut(l);
             let y = &mut after[0];
             let layer = &self.layers[l];
+            let pack = |k: usize| packed.map(|p| &p[l][k]);
             // The bias and activation go with the layer's last input block.
             let external = !self.layer_inputs[l].is_empty();
             let finish = Some(self.activations[l]);
             if l > 0 {
-                layer.forward_block(0, &before[l - 1], y, false, finish.filter(|_| !external));
+                let finish = finish.filter(|_| !external);
+                layer.forward_block_packed(0, &before[l - 1], y, false, finish, pack(0));
             }
             if external {
-                layer.forward_block(
-                    usize::from(l > 0),
-                    &self.layer_input_cache[l],
-                    y,
-                    l > 0,
-                    finish,
-                );
+                let k = usize::from(l > 0);
+                layer.forward_block_packed(k, &cache[l], y, l > 0, finish, pack(k));
             }
         }
-        self.output()
-    }
-
-    /// The output of the last forward pass.
-    pub fn output(&self) -> &Matrix<T> {
-        &self.outputs[self.outputs.len() - 1]
     }
 
     /// Back-propagates `dy = ∂L/∂output` through the last forward pass:
@@ -345,14 +438,13 @@ impl<T: Float> Mlp<T> {
     }
 }
 
-/// Copies the inputs `ids` side by side into `dst`.
-fn gather<T: Float>(inputs: &[&Matrix<T>], ids: &[usize], dst: &mut Matrix<T>) {
-    let rows = inputs[ids[0]].rows();
+/// Copies the rows `rows` of the inputs `ids` side by side into `dst`.
+fn gather<T: Float>(inputs: &[&Matrix<T>], ids: &[usize], rows: Range<usize>, dst: &mut Matrix<T>) {
     let width = ids.iter().map(|&i| inputs[i].cols()).sum();
-    dst.resize(rows, width);
-    for r in 0..rows {
+    dst.resize(rows.len(), width);
+    for (d, r) in rows.enumerate() {
         let mut off = 0;
-        let row = dst.row_mut(r);
+        let row = dst.row_mut(d);
         for &i in ids {
             let src = inputs[i].row(r);
             row[off..off + src.len()].copy_from_slice(src);
@@ -574,5 +666,86 @@ mod tests {
         let small_a = Matrix::zeros(8, 2);
         assert_eq!(net.forward(&[&small, &small_a]).rows(), 8);
         assert_eq!(net.output().as_slice().as_ptr(), ptr);
+    }
+
+    /// Bits of a matrix, so NaN and −0 compare exactly.
+    fn bits(m: &Matrix<f32>) -> Vec<u32> {
+        m.as_slice().iter().map(|x| x.to_bits()).collect()
+    }
+
+    #[test]
+    fn predict_is_forward_bit_for_bit_and_leaves_the_training_pass_alone() {
+        // BCQ's networks (a 750-wide trunk on `[s, z]` with a scaled-tanh
+        // head, the default critic) and DDPG's critic with the action at the
+        // second layer; row counts below one micro-tile, inside one block,
+        // at block boundaries and across several blocks with a ragged end.
+        let nets = [
+            MlpBuilder::new()
+                .input_no_grad(11)
+                .input_no_grad(6)
+                .layer(750, Activation::Relu)
+                .layer(750, Activation::Relu)
+                .layer(3, Activation::ScaledTanh(1.0)),
+            MlpBuilder::paper_default(&[11, 3], 1, Activation::Identity),
+            MlpBuilder::new()
+                .input(17)
+                .layer(400, Activation::Relu)
+                .input(6)
+                .layer(300, Activation::Relu)
+                .layer(1, Activation::Identity),
+        ];
+        let mut g = rng(11);
+        for (i, arch) in nets.iter().enumerate() {
+            let mut net: Mlp<f32> = arch.build(&mut g).unwrap();
+            let widths = arch.input_widths();
+            for rows in [1, 7, 100, PREDICT_ROWS, PREDICT_ROWS + 1, 1000] {
+                let inputs: Vec<Matrix<f32>> = widths
+                    .iter()
+                    .map(|&w| random_matrix(rows, w, &mut g).cast())
+                    .collect();
+                let refs: Vec<&Matrix<f32>> = inputs.iter().collect();
+                let expected = bits(net.forward(&refs));
+                // A different batch through the training pass, then predict:
+                // predict's answer is its own and the pass is untouched.
+                let other: Vec<Matrix<f32>> = widths
+                    .iter()
+                    .map(|&w| random_matrix(5, w, &mut g).cast())
+                    .collect();
+                let other_refs: Vec<&Matrix<f32>> = other.iter().collect();
+                let kept = bits(net.forward(&other_refs));
+                let width = net.output_width();
+                let predicted = net.predict(&refs);
+                assert_eq!(predicted.shape(), (rows, width));
+                assert_eq!(bits(predicted), expected, "net {i}, {rows} rows");
+                assert_eq!(bits(net.output()), kept, "net {i}: forward's output kept");
+            }
+        }
+    }
+
+    #[test]
+    fn predict_follows_the_weights_it_is_given() {
+        // The packed weights are rebuilt at every call: after an update the
+        // prediction is the new network's.
+        let arch = MlpBuilder::paper_default(&[11, 3], 1, Activation::Identity);
+        let mut g = rng(12);
+        let mut net: Mlp<f32> = arch.build(&mut g).unwrap();
+        let s: Matrix<f32> = random_matrix(300, 11, &mut g).cast();
+        let a: Matrix<f32> = random_matrix(300, 3, &mut g).cast();
+        let before = bits(net.predict(&[&s, &a]));
+        net.layers_mut()[1].weight_mut()[7] += 0.5;
+        let after = bits(net.predict(&[&s, &a]));
+        assert_ne!(before, after);
+        assert_eq!(after, bits(net.forward(&[&s, &a])));
+    }
+
+    #[test]
+    fn predict_in_f64_matches_forward() {
+        let arch = MlpBuilder::paper_default(&[4, 2], 2, Activation::Tanh);
+        let mut g = rng(13);
+        let mut net: Mlp<f64> = arch.build(&mut g).unwrap();
+        let s = random_matrix(2 * PREDICT_ROWS + 3, 4, &mut g);
+        let a = random_matrix(2 * PREDICT_ROWS + 3, 2, &mut g);
+        let expected = net.forward(&[&s, &a]).clone();
+        assert_eq!(net.predict(&[&s, &a]), &expected);
     }
 }

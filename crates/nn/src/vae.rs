@@ -227,7 +227,8 @@ impl<T: Float> Vae<T> {
         }
     }
 
-    /// Samples actions for the states `s`: z ~ N(0, I) clipped to ±0.5, decoded.
+    /// Samples actions for the states `s`: z ~ N(0, I) clipped to ±0.5,
+    /// decoded without gradients ([`Mlp::predict`]).
     pub fn decode<R: Rng + ?Sized>(&mut self, s: &Matrix<T>, rng: &mut R) -> &Matrix<T> {
         let mut z = std::mem::take(&mut self.z);
         fill_normal(&mut z, s.rows(), self.latent_dim, rng);
@@ -235,9 +236,9 @@ impl<T: Float> Vae<T> {
         z.as_mut_slice()
             .iter_mut()
             .for_each(|v| *v = v.max(-clip).min(clip));
-        self.decoder.forward(&[s, &z]);
+        self.decoder.predict(&[s, &z]);
         self.z = z;
-        self.decoder.output()
+        self.decoder.predicted()
     }
 
     /// Decodes the given latents `z` (`rows × latent_dim`) for the states `s`.
