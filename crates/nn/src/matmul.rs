@@ -1720,6 +1720,12 @@ mod perf {
             ("crit 100x400x300 NT", 100, 400, 300, false, true),
             ("crit 1000x400x300 NT", 1000, 400, 300, false, true),
             ("crit 1000x14x400 NT", 1000, 14, 400, false, true),
+            ("bc dx 100x300x400 NN", 100, 300, 400, false, false),
+            ("bc dW 300x100x400 TN", 300, 100, 400, true, false),
+            ("bc fwd 100x400x300 NT", 100, 400, 300, false, true),
+            ("l1 143x14x400 NT", 143, 14, 400, false, true),
+            ("l1 100x14x750 NT", 100, 14, 750, false, true),
+            ("l1 143x17x750 NT", 143, 17, 750, false, true),
         ];
         let reps: usize = std::env::var("REPS")
             .ok()

@@ -3,6 +3,8 @@
 
 use rand::Rng;
 
+use std::any::Any;
+use std::cell::RefCell;
 use std::ops::Range;
 
 use crate::matmul::PackedB;
@@ -158,12 +160,7 @@ impl MlpBuilder {
             outputs: vec![Matrix::zeros(0, 0); n],
             grad_outputs: vec![Matrix::zeros(0, 0); n],
             input_grads: vec![Matrix::zeros(0, 0); self.inputs.len()],
-            predict: Predict {
-                inputs: vec![Matrix::zeros(0, 0); n],
-                outputs: vec![Matrix::zeros(0, 0); n],
-                packed: Vec::new(),
-                output: Matrix::zeros(0, 0),
-            },
+            predicted: Matrix::zeros(0, 0),
         })
     }
 }
@@ -193,7 +190,7 @@ pub struct Mlp<T = f32> {
     outputs: Vec<Matrix<T>>,
     grad_outputs: Vec<Matrix<T>>,
     input_grads: Vec<Matrix<T>>,
-    predict: Predict<T>,
+    predicted: Matrix<T>,
 }
 
 /// Rows per block of [`Mlp::predict`]: a multiple of the GEMM's 12-row
@@ -204,13 +201,20 @@ pub struct Mlp<T = f32> {
 pub const PREDICT_ROWS: usize = 144;
 
 /// The scratch of [`Mlp::predict`]: one block's gathered inputs and layer
-/// outputs, the packed weights (per layer, per input block) and the output.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// outputs, and the packed weights (per layer, per input block).
+#[derive(Debug, Default)]
 struct Predict<T> {
     inputs: Vec<Matrix<T>>,
     outputs: Vec<Matrix<T>>,
     packed: Vec<Vec<PackedB>>,
-    output: Matrix<T>,
+}
+
+thread_local! {
+    /// One [`Predict`] scratch per thread, shared by every network: BCQ's
+    /// four target passes then write their hidden activations into buffers
+    /// the previous pass has just used, which are in L2, instead of into
+    /// their own, which are not (writing cold lines ran at ~2 GB/s here).
+    static PREDICT_SCRATCH: RefCell<Option<Box<dyn Any>>> = const { RefCell::new(None) };
 }
 
 impl<T: Float> Mlp<T> {
@@ -247,7 +251,7 @@ impl<T: Float> Mlp<T> {
     pub fn forward(&mut self, inputs: &[&Matrix<T>]) -> &Matrix<T> {
         let _flush = crate::denormal::FlushSubnormals::new();
         let rows = self.check_inputs(inputs);
-        self.run(inputs, 0..rows, false);
+        self.run(inputs, 0..rows, None);
         self.output()
     }
 
@@ -270,17 +274,8 @@ impl<T: Float> Mlp<T> {
     pub fn predict(&mut self, inputs: &[&Matrix<T>]) -> &Matrix<T> {
         let _flush = crate::denormal::FlushSubnormals::new();
         let rows = self.check_inputs(inputs);
-        let mut packed = std::mem::take(&mut self.predict.packed);
-        packed.resize_with(self.layers.len(), Vec::new);
-        for (layer, blocks) in self.layers.iter().zip(&mut packed) {
-            blocks.resize_with(layer.blocks().len(), PackedB::default);
-            for (k, dst) in blocks.iter_mut().enumerate() {
-                layer.pack_block(k, dst);
-            }
-        }
-        self.predict.packed = packed;
         let width = self.output_width();
-        let mut out = std::mem::take(&mut self.predict.output);
+        let mut out = std::mem::take(&mut self.predicted);
         out.resize(rows, width);
         // Blocks of equal size (never a short tail, which the GEMM would
         // give to a kernel that sums in another order), and one block
@@ -291,19 +286,41 @@ impl<T: Float> Mlp<T> {
         } else {
             1
         };
-        for (r0, len) in crate::matmul::balanced(rows, blocks) {
-            let r1 = r0 + len;
-            self.run(inputs, r0..r1, true);
-            let last = &self.predict.outputs[self.layers.len() - 1];
-            out.as_mut_slice()[r0 * width..r1 * width].copy_from_slice(last.as_slice());
-        }
-        self.predict.output = out;
-        &self.predict.output
+        PREDICT_SCRATCH.with_borrow_mut(|slot| {
+            if !slot.as_ref().is_some_and(|s| s.is::<Predict<T>>()) {
+                *slot = Some(Box::new(Predict::<T>::default()));
+            }
+            let scratch = slot
+                .as_mut()
+                .and_then(|s| s.downcast_mut::<Predict<T>>())
+                .expect("the scratch was just made for this type");
+            scratch
+                .inputs
+                .resize_with(self.layers.len(), Matrix::default);
+            scratch
+                .outputs
+                .resize_with(self.layers.len(), Matrix::default);
+            scratch.packed.resize_with(self.layers.len(), Vec::new);
+            for (layer, packed) in self.layers.iter().zip(&mut scratch.packed) {
+                packed.resize_with(layer.blocks().len(), PackedB::default);
+                for (k, dst) in packed.iter_mut().enumerate() {
+                    layer.pack_block(k, dst);
+                }
+            }
+            for (r0, len) in crate::matmul::balanced(rows, blocks) {
+                let r1 = r0 + len;
+                self.run(inputs, r0..r1, Some(scratch));
+                let last = &scratch.outputs[self.layers.len() - 1];
+                out.as_mut_slice()[r0 * width..r1 * width].copy_from_slice(last.as_slice());
+            }
+        });
+        self.predicted = out;
+        &self.predicted
     }
 
     /// The output of the last [`Mlp::predict`].
     pub fn predicted(&self) -> &Matrix<T> {
-        &self.predict.output
+        &self.predicted
     }
 
     /// Checks the inputs against the architecture; their row count.
@@ -328,12 +345,10 @@ impl<T: Float> Mlp<T> {
     /// Every layer on the input rows `rows`: into the buffers that
     /// [`Mlp::backward`] uses, or (`predict`) into the prediction scratch
     /// with the weights packed by [`Mlp::predict`].
-    fn run(&mut self, inputs: &[&Matrix<T>], rows: Range<usize>, predict: bool) {
-        let (cache, outputs, packed) = if predict {
-            let p = &mut self.predict;
-            (&mut p.inputs, &mut p.outputs, Some(&p.packed))
-        } else {
-            (&mut self.layer_input_cache, &mut self.outputs, None)
+    fn run(&mut self, inputs: &[&Matrix<T>], rows: Range<usize>, predict: Option<&mut Predict<T>>) {
+        let (cache, outputs, packed) = match predict {
+            Some(p) => (&mut p.inputs, &mut p.outputs, Some(&p.packed)),
+            None => (&mut self.layer_input_cache, &mut self.outputs, None),
         };
         for (l, ids) in self.layer_inputs.iter().enumerate() {
             if !ids.is_empty() {
