@@ -12,19 +12,21 @@ fn bench_nn_prints_gflops_against_the_sgemm_peak() {
         "750→750, batch 100 forward",
         "750→750, batch 100 backward",
         "[1000,17]→750→750→3 forward",
+        "[1000,17]→750→750→3 predict",
     ] {
         let line = table
             .lines()
             .find(|l| l.contains(case))
             .unwrap_or_else(|| panic!("no {case:?} in\n{table}"));
-        let gflops: f64 = line
+        // … GFLOP/s, the peak sampled with the case, % of it.
+        let numbers: Vec<f64> = line
             .split_whitespace()
             .rev()
-            .nth(1)
-            .unwrap()
-            .parse()
-            .unwrap();
-        assert!(gflops > 0.0, "{line}");
+            .skip(1)
+            .take(2)
+            .map(|x| x.parse().unwrap())
+            .collect();
+        assert!(numbers.iter().all(|&x| x > 0.0), "{line}");
         assert!(line.trim_end().ends_with('%'), "{line}");
     }
     let o = batchrl(&["bench", "nn", "--seconds", "0"]);

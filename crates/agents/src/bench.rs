@@ -20,20 +20,32 @@ pub struct AgentBench {
     pub iterations_per_s: f64,
     /// GFLOP in the matrix products of one iteration.
     pub gflop_per_iteration: f64,
+    /// The single-core sgemm peak (GFLOP/s, 2048³) sampled before, between
+    /// and after this row's [`ROUNDS`] rounds: the median of the samples.
+    pub peak_gflops: f64,
 }
+
+/// Rounds each agent's timing is split into, with a sample of the sgemm
+/// peak before each and after the last, so that a row's share of the peak
+/// compares numbers taken within the same seconds (this machine's throughput
+/// drifts by several per cent from one minute to the next).
+pub const ROUNDS: usize = 4;
 
 impl AgentBench {
     /// Achieved GFLOP/s.
     pub fn gflops(&self) -> f64 {
         self.gflop_per_iteration * self.iterations_per_s
     }
+
+    /// Share of the peak sampled with this row, in per cent.
+    pub fn percent_of_peak(&self) -> f64 {
+        100.0 * self.gflops() / self.peak_gflops
+    }
 }
 
-/// The sgemm peak and every measured agent.
+/// Every measured agent.
 #[derive(Clone, Debug)]
 pub struct AgentBenchReport {
-    /// Single-core sgemm GFLOP/s (2048³).
-    pub peak_gflops: f64,
     /// One row per agent and size.
     pub rows: Vec<AgentBench>,
 }
@@ -42,24 +54,26 @@ impl fmt::Display for AgentBenchReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "agent bench: one thread, f32; single-core sgemm peak {:.1} GFLOP/s (2048³, same run)",
-            self.peak_gflops
+            "agent bench: one thread, f32; % peak against the single-core sgemm peak (2048³) \
+             sampled {} times around each row (median)",
+            ROUNDS + 1
         )?;
         writeln!(
             f,
-            "{:<14}{:>10}{:>12}{:>14}{:>11}{:>9}",
-            "agent", "(s, a)", "iter/s", "GFLOP/iter", "GFLOP/s", "% peak"
+            "{:<14}{:>10}{:>12}{:>14}{:>11}{:>9}{:>9}",
+            "agent", "(s, a)", "iter/s", "GFLOP/iter", "GFLOP/s", "peak", "% peak"
         )?;
         for r in &self.rows {
             writeln!(
                 f,
-                "{:<14}{:>10}{:>12.1}{:>14.3}{:>11.1}{:>8.1}%",
+                "{:<14}{:>10}{:>12.1}{:>14.3}{:>11.1}{:>9.1}{:>8.1}%",
                 r.agent,
                 format!("({}, {})", r.dims.0, r.dims.1),
                 r.iterations_per_s,
                 r.gflop_per_iteration,
                 r.gflops(),
-                100.0 * r.gflops() / self.peak_gflops
+                r.peak_gflops,
+                r.percent_of_peak()
             )?;
         }
         Ok(())
@@ -87,23 +101,38 @@ pub fn random_transitions(dims: Dims, n: usize, seed: u64) -> Transitions {
 }
 
 /// Times `agent`'s training iterations on random data for about `budget`
-/// (after a few warm-up iterations that size every buffer).
-pub fn measure(agent: &mut dyn Agent, dims: Dims, budget: Duration) -> AgentBench {
+/// (after a few warm-up iterations that size every buffer) in [`ROUNDS`]
+/// rounds, with `peak` sampled before each round and after the last.
+pub fn measure(
+    agent: &mut dyn Agent,
+    dims: Dims,
+    budget: Duration,
+    peak: &mut dyn FnMut() -> f64,
+) -> AgentBench {
     let data = random_transitions(dims, 10_000, 0);
     for _ in 0..3 {
         agent.train(&data);
     }
-    let start = Instant::now();
-    let mut n = 0u64;
-    while n < 2 || start.elapsed() < budget {
-        agent.train(&data);
-        n += 1;
+    let round = budget / ROUNDS as u32;
+    let (mut n, mut seconds, mut peaks) = (0u64, 0.0, Vec::with_capacity(ROUNDS + 1));
+    for _ in 0..ROUNDS {
+        peaks.push(peak());
+        let start = Instant::now();
+        let mut k = 0u64;
+        while k < 1 || start.elapsed() < round {
+            agent.train(&data);
+            k += 1;
+        }
+        seconds += start.elapsed().as_secs_f64();
+        n += k;
     }
+    peaks.push(peak());
     AgentBench {
         agent: agent.name().to_string(),
         dims: (dims.state_dim, dims.action_dim),
-        iterations_per_s: n as f64 / start.elapsed().as_secs_f64(),
+        iterations_per_s: n as f64 / seconds,
         gflop_per_iteration: agent.flops_per_iteration() / 1e9,
+        peak_gflops: nn::bench::median(peaks),
     }
 }
 
@@ -116,7 +145,7 @@ pub fn run(
     budget: Duration,
     make: impl Fn(&str, Dims, u64) -> Result<Box<dyn Agent>, AgentError>,
 ) -> Result<AgentBenchReport, AgentError> {
-    let peak = nn::bench::sgemm_peak(2048, Duration::from_millis(1500)).gflops();
+    let mut sampler = nn::bench::PeakSampler::new(2048);
     let mut rows = Vec::new();
     for &(state_dim, action_dim) in &[(11, 3), (17, 6)] {
         let dims = Dims {
@@ -126,11 +155,10 @@ pub fn run(
         };
         for name in agents {
             let mut agent = make(name, dims, 0)?;
-            rows.push(measure(agent.as_mut(), dims, budget));
+            rows.push(measure(agent.as_mut(), dims, budget, &mut || {
+                sampler.sample()
+            }));
         }
     }
-    Ok(AgentBenchReport {
-        peak_gflops: peak,
-        rows,
-    })
+    Ok(AgentBenchReport { rows })
 }

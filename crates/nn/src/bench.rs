@@ -43,19 +43,34 @@ pub struct BenchCase {
     pub flops: f64,
     /// Median wall time of one run, in seconds.
     pub seconds: f64,
+    /// The sgemm peak (GFLOP/s) measured between this case's rounds: the
+    /// median of [`PEAK_SAMPLES`] samples, so that the case's share of the
+    /// peak compares numbers taken within the same seconds (this machine's
+    /// throughput drifts by several per cent from one minute to the next).
+    pub peak_gflops: f64,
 }
+
+/// Samples of the sgemm peak taken with each case: before its first round,
+/// after its middle one and after its last.
+pub const PEAK_SAMPLES: usize = 3;
 
 impl BenchCase {
     /// Throughput in GFLOP/s.
     pub fn gflops(&self) -> f64 {
         self.flops / self.seconds / 1e9
     }
+
+    /// Share of the peak measured with this case, in per cent.
+    pub fn percent_of_peak(&self) -> f64 {
+        100.0 * self.gflops() / self.peak_gflops
+    }
 }
 
 /// The results of [`run`]: the peak and every case.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BenchReport {
-    /// The large square sgemm that defines 100 %.
+    /// The large square sgemm that defines 100 % (its own `peak_gflops` is
+    /// the median of every sample taken during the run).
     pub peak: BenchCase,
     /// The network cases.
     pub cases: Vec<BenchCase>,
@@ -66,43 +81,57 @@ impl fmt::Display for BenchReport {
         writeln!(f, "nn bench: f32, one thread, {}", crate::matmul::BACKEND)?;
         writeln!(
             f,
-            "{:<52} {:>9} {:>10} {:>9} {:>7}",
-            "case", "MFLOP", "µs/run", "GFLOP/s", "% peak"
+            "% peak: against the sgemm peak sampled {PEAK_SAMPLES} times around each case (median)"
         )?;
-        let peak = self.peak.gflops();
+        writeln!(
+            f,
+            "{:<52} {:>9} {:>10} {:>9} {:>9} {:>7}",
+            "case", "MFLOP", "µs/run", "GFLOP/s", "peak", "% peak"
+        )?;
         for c in std::iter::once(&self.peak).chain(&self.cases) {
             writeln!(
                 f,
-                "{:<52} {:>9.1} {:>10.1} {:>9.1} {:>6.1}%",
+                "{:<52} {:>9.1} {:>10.1} {:>9.1} {:>9.1} {:>6.1}%",
                 c.name,
                 c.flops / 1e6,
                 c.seconds * 1e6,
                 c.gflops(),
-                100.0 * c.gflops() / peak
+                c.peak_gflops,
+                c.percent_of_peak()
             )?;
         }
         Ok(())
     }
 }
 
-/// Median time of one call of `f`, from rounds that together take about `budget`.
-fn time(budget: Duration, mut f: impl FnMut()) -> f64 {
+/// The median of `xs` (the upper one of an even count).
+pub fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+/// Median time of one call of `f`, from rounds that together take about
+/// `budget`, and the median of the [`PEAK_SAMPLES`] samples of `peak`
+/// taken before the first round, after the middle one and after the last.
+fn time(budget: Duration, peak: &mut dyn FnMut() -> f64, mut f: impl FnMut()) -> (f64, f64) {
     let start = Instant::now();
     f();
     let once = start.elapsed().as_secs_f64().max(1e-7);
     let rounds = 7;
     let per_round = ((budget.as_secs_f64() / rounds as f64 / once) as usize).max(1);
-    let mut times: Vec<f64> = (0..rounds)
-        .map(|_| {
-            let t = Instant::now();
-            for _ in 0..per_round {
-                f();
-            }
-            t.elapsed().as_secs_f64() / per_round as f64
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    times[rounds / 2]
+    let mut peaks = vec![peak()];
+    let mut times = Vec::with_capacity(rounds);
+    for r in 0..rounds {
+        let t = Instant::now();
+        for _ in 0..per_round {
+            f();
+        }
+        times.push(t.elapsed().as_secs_f64() / per_round as f64);
+        if r == rounds / 2 || r + 1 == rounds {
+            peaks.push(peak());
+        }
+    }
+    (median(times), median(peaks))
 }
 
 fn filled(rows: usize, cols: usize) -> Matrix<f32> {
@@ -111,12 +140,31 @@ fn filled(rows: usize, cols: usize) -> Matrix<f32> {
     })
 }
 
+/// Times `f` as the case `name` of `flops` per call, with the peak sampled
+/// around it.
+fn case(
+    name: String,
+    flops: f64,
+    budget: Duration,
+    sampler: &mut PeakSampler,
+    f: impl FnMut(),
+) -> BenchCase {
+    let (seconds, peak_gflops) = time(budget, &mut || sampler.sample(), f);
+    BenchCase {
+        name,
+        flops,
+        seconds,
+        peak_gflops,
+    }
+}
+
 fn mlp_cases(
     name: &str,
     arch: &MlpBuilder,
     rows: usize,
+    // Backward too, else inference ([`crate::Mlp::predict`]).
     backward: bool,
-    opts: &BenchOptions,
+    (budget, sampler): (Duration, &mut PeakSampler),
     out: &mut Vec<BenchCase>,
 ) {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -130,76 +178,137 @@ fn mlp_cases(
         .collect();
     let refs: Vec<&Matrix<f32>> = inputs.iter().collect();
     let flops = net.forward_flops(rows);
-    let seconds = time(opts.time_per_case, || {
-        net.forward(&refs);
-    });
-    out.push(BenchCase {
-        name: format!("{name} forward"),
+    out.push(case(
+        format!("{name} forward"),
         flops,
-        seconds,
-    });
+        budget,
+        sampler,
+        || {
+            net.forward(&refs);
+        },
+    ));
     if backward {
         let dy = filled(rows, net.output_width());
         net.forward(&refs);
-        let seconds = time(opts.time_per_case, || {
-            net.backward(&dy);
-        });
-        out.push(BenchCase {
-            name: format!("{name} backward"),
-            flops: net.backward_flops(rows),
-            seconds,
-        });
+        let flops = net.backward_flops(rows);
+        out.push(case(
+            format!("{name} backward"),
+            flops,
+            budget,
+            sampler,
+            || {
+                net.backward(&dy);
+            },
+        ));
+    } else {
+        // Inference as BCQ's target runs it: in row blocks, no gradients.
+        out.push(case(
+            format!("{name} predict"),
+            flops,
+            budget,
+            sampler,
+            || {
+                net.predict(&refs);
+            },
+        ));
     }
 }
 
-fn linear_cases(rows: usize, width: usize, opts: &BenchOptions, out: &mut Vec<BenchCase>) {
+fn linear_cases(
+    rows: usize,
+    width: usize,
+    (budget, sampler): (Duration, &mut PeakSampler),
+    out: &mut Vec<BenchCase>,
+) {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut layer = Linear::<f32>::new(&[width], width, &mut rng);
     let x = filled(rows, width);
     let mut y = Matrix::zeros(rows, width);
     let flops = 2.0 * (rows * width * width) as f64;
-    let seconds = time(opts.time_per_case, || layer.forward(&[&x], &mut y));
     let name = format!("layer {width}→{width}, batch {rows}");
-    out.push(BenchCase {
-        name: format!("{name} forward"),
+    out.push(case(
+        format!("{name} forward"),
         flops,
-        seconds,
-    });
+        budget,
+        sampler,
+        || layer.forward(&[&x], &mut y),
+    ));
     let mut dx = vec![Matrix::zeros(rows, width)];
-    let seconds = time(opts.time_per_case, || layer.backward(&[&x], &y, &mut dx));
-    out.push(BenchCase {
-        name: format!("{name} backward"),
-        flops: 2.0 * flops,
-        seconds,
-    });
+    let name = format!("{name} backward");
+    out.push(case(name, 2.0 * flops, budget, sampler, || {
+        layer.backward(&[&x], &y, &mut dx)
+    }));
 }
 
-/// This machine's single-core sgemm peak: a square `n × n × n` product
-/// through the networks' GEMM and through the `gemm` crate, the faster of
-/// the two, each timed for about `budget`.
+/// Samples this machine's single-core sgemm peak: each [`PeakSampler::sample`]
+/// times one square `n × n × n` product through the networks' GEMM and one
+/// through the `gemm` crate and returns the faster's GFLOP/s, so that no
+/// network case is flattered by a slow reference.
+pub struct PeakSampler {
+    n: usize,
+    a: Matrix<f32>,
+    b: Matrix<f32>,
+    c: Matrix<f32>,
+}
+
+impl PeakSampler {
+    /// Operands for the `n × n × n` product.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            a: filled(n, n),
+            b: filled(n, n),
+            c: Matrix::zeros(n, n),
+        }
+    }
+
+    /// Floating-point operations of one product.
+    pub fn flops(&self) -> f64 {
+        2.0 * (self.n as f64).powi(3)
+    }
+
+    /// Seconds of one product, through this crate's kernels or (`reference`)
+    /// the `gemm` crate.
+    fn once(&mut self, reference: bool) -> f64 {
+        let n = self.n;
+        let t = Instant::now();
+        let av = View::new(self.a.as_slice(), 0, n, n, n, 1);
+        let bv = View::new(self.b.as_slice(), 0, n, n, n, 1);
+        let cv = ViewMut::new(self.c.as_mut_slice(), 0, n, n, n, 1);
+        if reference {
+            matmul_gemm_crate(cv, av, bv, false);
+        } else {
+            matmul(cv, av, bv, false);
+        }
+        t.elapsed().as_secs_f64()
+    }
+
+    /// One sample of the peak, in GFLOP/s.
+    pub fn sample(&mut self) -> f64 {
+        let seconds = self.once(false).min(self.once(true));
+        self.flops() / seconds / 1e9
+    }
+}
+
+/// The sgemm peak as a case of its own: the square product through the
+/// networks' GEMM and through the `gemm` crate, the faster of the two, each
+/// timed for about `budget`.
 pub fn sgemm_peak(n: usize, budget: Duration) -> BenchCase {
-    let a = filled(n, n);
-    let b = filled(n, n);
-    let mut c = Matrix::zeros(n, n);
-    // The faster of this crate's kernels and the `gemm` crate on the square
-    // product, so no network case is flattered by a slow reference.
-    let mut run = |reference: bool| {
-        time(budget, || {
-            let av = View::new(a.as_slice(), 0, n, n, n, 1);
-            let bv = View::new(b.as_slice(), 0, n, n, n, 1);
-            let cv = ViewMut::new(c.as_mut_slice(), 0, n, n, n, 1);
-            if reference {
-                matmul_gemm_crate(cv, av, bv, false);
-            } else {
-                matmul(cv, av, bv, false);
-            }
-        })
-    };
-    let seconds = run(false).min(run(true));
+    let mut sampler = PeakSampler::new(n);
+    let mut no_peak = || f64::NAN;
+    let (ours, _) = time(budget, &mut no_peak, || {
+        sampler.once(false);
+    });
+    let (reference, _) = time(budget, &mut no_peak, || {
+        sampler.once(true);
+    });
+    let seconds = ours.min(reference);
+    let flops = sampler.flops();
     BenchCase {
         name: format!("sgemm {n}×{n}×{n} (peak)"),
-        flops: 2.0 * (n as f64).powi(3),
+        flops,
         seconds,
+        peak_gflops: flops / seconds / 1e9,
     }
 }
 
@@ -216,13 +325,15 @@ pub fn run(opts: &BenchOptions) -> BenchReport {
             .layer(750, Activation::Relu)
     };
     let mut cases = Vec::new();
-    linear_cases(100, 750, opts, &mut cases);
+    let mut sampler = PeakSampler::new(opts.peak_size);
+    let budget = opts.time_per_case;
+    linear_cases(100, 750, (budget, &mut sampler), &mut cases);
     mlp_cases(
         &format!("VAE encoder [100,{}]→750→750", s + a_dim),
         &trunk(a_dim),
         100,
         true,
-        opts,
+        (budget, &mut sampler),
         &mut cases,
     );
     let decoder = trunk(j).layer(a_dim, Activation::ScaledTanh(1.0));
@@ -231,7 +342,7 @@ pub fn run(opts: &BenchOptions) -> BenchReport {
         &decoder,
         1000,
         false,
-        opts,
+        (budget, &mut sampler),
         &mut cases,
     );
     let critic = MlpBuilder::paper_default(&[s, a_dim], 1, Activation::Identity);
@@ -240,7 +351,7 @@ pub fn run(opts: &BenchOptions) -> BenchReport {
         &critic,
         100,
         true,
-        opts,
+        (budget, &mut sampler),
         &mut cases,
     );
     BenchReport { peak, cases }
@@ -258,7 +369,7 @@ mod tests {
             ..BenchOptions::default()
         };
         let report = run(&opts);
-        assert_eq!(report.cases.len(), 7);
+        assert_eq!(report.cases.len(), 8);
         let text = report.to_string();
         assert!(
             text.contains("% peak") && text.contains("VAE decoder [1000,17]→750→750→3 forward")
