@@ -140,6 +140,10 @@ impl<T: Float> Adam<T> {
             eps: T::from_f64(c.eps),
             wd: T::from_f64(c.weight_decay),
             decay: c.weight_decay != 0.0,
+            // From step ≈ 16 600 on (β₂ = 0.999, f32) √(1 − β₂ᵗ) rounds to
+            // one, and `x / 1` is `x` exactly: the division is skipped,
+            // one of the three divider operations per parameter.
+            unit_bc2: bc2_sqrt == T::from_f64(1.0),
         };
         for (i, (m, v)) in self.m.iter_mut().zip(&mut self.v).enumerate() {
             let (theta, grad) = net.tensor_mut(i);
@@ -169,6 +173,8 @@ struct Constants<T> {
     eps: T,
     wd: T,
     decay: bool,
+    /// `bc2_sqrt` is exactly one.
+    unit_bc2: bool,
 }
 
 /// The update of one tensor, element by element (the same IEEE operations in
@@ -185,7 +191,11 @@ fn update<T: Float>(theta: &mut [T], grad: &[T], m: &mut [T], v: &mut [T], k: &C
         let g = if k.decay { g + k.wd * *p } else { g };
         *m += k.b1c * (g - *m);
         *v = k.b2 * *v + k.b2c * g * g;
-        let denom = v.sqrt() / k.bc2_sqrt + k.eps;
+        let denom = if k.unit_bc2 {
+            v.sqrt() + k.eps
+        } else {
+            v.sqrt() / k.bc2_sqrt + k.eps
+        };
         *p -= k.step_size * (*m / denom);
     }
 }
@@ -236,6 +246,7 @@ mod tests {
             eps: 1e-8,
             wd: 1e-2,
             decay: true,
+            unit_bc2: false,
         };
         let (mut t1, mut m1, mut v1) = (theta.clone(), m.clone(), v.clone());
         let (mut t2, mut m2, mut v2) = (theta, m, v);
@@ -247,6 +258,43 @@ mod tests {
             (bits(&t1), bits(&m1), bits(&v1)),
             (bits(&t2), bits(&m2), bits(&v2))
         );
+    }
+
+    #[test]
+    fn a_unit_bias_correction_skips_only_an_exact_division() {
+        // Late in training √(1 − β₂ᵗ) is 1.0 in f32: skipping `/ 1` must give
+        // the bits of the division, and the flag must be set exactly then.
+        let n = 517;
+        let f = |k: usize| ((k * 7919 % 1000) as f32 / 500.0 - 1.0) * 1e-2;
+        let grad: Vec<f32> = (0..n).map(|k| f(k + 3)).collect();
+        let start = || -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+            (
+                (0..n).map(f).collect(),
+                (0..n).map(|k| f(k + 5)).collect(),
+                (0..n).map(|k| f(k + 9).abs()).collect(),
+            )
+        };
+        let mut k = Constants {
+            step_size: 1e-3,
+            bc2_sqrt: 1.0,
+            b1c: 0.1,
+            b2: 0.999,
+            b2c: 1e-3,
+            eps: 1e-8,
+            wd: 0.0,
+            decay: false,
+            unit_bc2: false,
+        };
+        let (mut t1, mut m1, mut v1) = start();
+        update(&mut t1, &grad, &mut m1, &mut v1, &k);
+        k.unit_bc2 = true;
+        let (mut t2, mut m2, mut v2) = start();
+        update(&mut t2, &grad, &mut m2, &mut v2, &k);
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&t1), bits(&t2));
+        assert_eq!((bits(&m1), bits(&v1)), (bits(&m2), bits(&v2)));
+        let unit = |t: f64| (1.0 - 0.999f64.powf(t)).sqrt() as f32 == 1.0;
+        assert!(!unit(16_000.0) && unit(17_000.0));
     }
 
     /// A one-parameter "network" whose gradient is set by hand.
