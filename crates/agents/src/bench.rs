@@ -29,7 +29,7 @@ pub struct AgentBench {
 /// peak before each and after the last, so that a row's share of the peak
 /// compares numbers taken within the same seconds (this machine's throughput
 /// drifts by several per cent from one minute to the next).
-pub const ROUNDS: usize = 4;
+pub const ROUNDS: usize = 6;
 
 impl AgentBench {
     /// Achieved GFLOP/s.

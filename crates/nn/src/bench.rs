@@ -43,16 +43,16 @@ pub struct BenchCase {
     pub flops: f64,
     /// Median wall time of one run, in seconds.
     pub seconds: f64,
-    /// The sgemm peak (GFLOP/s) measured between this case's rounds: the
-    /// median of [`PEAK_SAMPLES`] samples, so that the case's share of the
+    /// The sgemm peak (GFLOP/s) sampled between this case's rounds: the
+    /// median of [`ROUNDS`]` + 1` samples, so that the case's share of the
     /// peak compares numbers taken within the same seconds (this machine's
     /// throughput drifts by several per cent from one minute to the next).
     pub peak_gflops: f64,
 }
 
-/// Samples of the sgemm peak taken with each case: before its first round,
-/// after its middle one and after its last.
-pub const PEAK_SAMPLES: usize = 3;
+/// Rounds each case is timed in; the sgemm peak is sampled before each round
+/// and after the last ([`ROUNDS`]` + 1` samples).
+pub const ROUNDS: usize = 7;
 
 impl BenchCase {
     /// Throughput in GFLOP/s.
@@ -81,7 +81,7 @@ impl fmt::Display for BenchReport {
         writeln!(f, "nn bench: f32, one thread, {}", crate::matmul::BACKEND)?;
         writeln!(
             f,
-            "% peak: against the sgemm peak sampled {PEAK_SAMPLES} times around each case (median)"
+            "% peak: against the sgemm peak sampled before, between and after the {ROUNDS} rounds of each case (median)"
         )?;
         writeln!(
             f,
@@ -110,27 +110,25 @@ pub fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
-/// Median time of one call of `f`, from rounds that together take about
-/// `budget`, and the median of the [`PEAK_SAMPLES`] samples of `peak`
-/// taken before the first round, after the middle one and after the last.
+/// Median time of one call of `f`, from [`ROUNDS`] rounds that together
+/// take about `budget`, and the median of the samples of `peak` taken
+/// before each round and after the last.
 fn time(budget: Duration, peak: &mut dyn FnMut() -> f64, mut f: impl FnMut()) -> (f64, f64) {
     let start = Instant::now();
     f();
     let once = start.elapsed().as_secs_f64().max(1e-7);
-    let rounds = 7;
-    let per_round = ((budget.as_secs_f64() / rounds as f64 / once) as usize).max(1);
-    let mut peaks = vec![peak()];
-    let mut times = Vec::with_capacity(rounds);
-    for r in 0..rounds {
+    let per_round = ((budget.as_secs_f64() / ROUNDS as f64 / once) as usize).max(1);
+    let mut peaks = Vec::with_capacity(ROUNDS + 1);
+    let mut times = Vec::with_capacity(ROUNDS);
+    for _ in 0..ROUNDS {
+        peaks.push(peak());
         let t = Instant::now();
         for _ in 0..per_round {
             f();
         }
         times.push(t.elapsed().as_secs_f64() / per_round as f64);
-        if r == rounds / 2 || r + 1 == rounds {
-            peaks.push(peak());
-        }
     }
+    peaks.push(peak());
     (median(times), median(peaks))
 }
 

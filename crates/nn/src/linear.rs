@@ -258,13 +258,20 @@ impl<T: Float> Linear<T> {
     /// Turns `g` from the gradient of the outputs `y` into that of the
     /// pre-activations (`activation.backward`) and sums it into the bias
     /// gradient, row by row in one pass while the row is in cache: the
-    /// same element operations, in the same order, as the two passes.
+    /// same element operations, in the same order, as the two passes. With
+    /// `dy`, `g` is first overwritten by it in the same pass (the network's
+    /// output gradient is copied into its buffer while each row is in
+    /// cache, not in a pass of its own).
     pub(crate) fn backward_activation_and_bias(
         &mut self,
         activation: Activation,
         y: &Matrix<T>,
+        dy: Option<&Matrix<T>>,
         g: &mut Matrix<T>,
     ) {
+        if let Some(dy) = dy {
+            g.resize(dy.rows(), dy.cols());
+        }
         assert_eq!(
             g.cols(),
             self.out_features,
@@ -278,6 +285,9 @@ impl<T: Float> Linear<T> {
         self.grad_bias.fill(T::ZERO);
         for r in 0..g.rows() {
             let row = g.row_mut(r);
+            if let Some(dy) = dy {
+                row.copy_from_slice(dy.row(r));
+            }
             activation.backward(y.row(r), row);
             for (b, &d) in self.grad_bias.iter_mut().zip(&*row) {
                 *b += d;

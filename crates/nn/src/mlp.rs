@@ -388,12 +388,14 @@ impl<T: Float> Mlp<T> {
             self.outputs[last].shape(),
             "output gradient has the wrong shape"
         );
-        self.grad_outputs[last].copy_from(dy);
         for l in (0..self.layers.len()).rev() {
             let (below, here) = self.grad_outputs.split_at_mut(l);
             let g = &mut here[0];
             let layer = &mut self.layers[l];
-            layer.backward_activation_and_bias(self.activations[l], &self.outputs[l], g);
+            // The output gradient is copied into the last layer's buffer in
+            // the same pass.
+            let src = (l == last).then_some(dy);
+            layer.backward_activation_and_bias(self.activations[l], &self.outputs[l], src, g);
             if l > 0 {
                 layer.backward_block_params(0, &self.outputs[l - 1], g);
                 layer.backward_block_input(0, g, &mut below[l - 1]);

@@ -21,7 +21,8 @@ pub enum BenchCommand {
         repeats: usize,
     },
     /// Training iterations/s of each agent at Hopper (11, 3) and HalfCheetah
-    /// (17, 6) sizes, single-threaded, with GFLOP/s against the sgemm peak.
+    /// (17, 6) sizes, single-threaded, with GFLOP/s against the single-core
+    /// sgemm peak sampled before, between and after each row's rounds.
     Agent {
         /// Seconds of timing per agent and size.
         #[arg(long, default_value_t = 3.0)]
@@ -30,8 +31,9 @@ pub enum BenchCommand {
         #[arg(long, value_delimiter = ',')]
         agents: Vec<String>,
     },
-    /// GFLOP/s of the networks that dominate BCQ (forward and backward), next to
-    /// this machine's single-core sgemm peak measured in the same run.
+    /// GFLOP/s of the networks that dominate BCQ (forward, backward and
+    /// inference), next to this machine's single-core sgemm peak sampled
+    /// around each case.
     Nn {
         /// Seconds of timing per case.
         #[arg(long, default_value_t = 1.5)]
