@@ -36,6 +36,7 @@ impl Activation {
     ///
     /// # Panics
     /// If the slices differ in length.
+    #[inline(always)]
     pub fn backward<T: Float>(self, y: &[T], dy: &mut [T]) {
         assert_eq!(
             y.len(),

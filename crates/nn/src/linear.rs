@@ -283,16 +283,13 @@ impl<T: Float> Linear<T> {
             "activation output and gradient differ in shape"
         );
         self.grad_bias.fill(T::ZERO);
-        for r in 0..g.rows() {
-            let row = g.row_mut(r);
-            if let Some(dy) = dy {
-                row.copy_from_slice(dy.row(r));
-            }
-            activation.backward(y.row(r), row);
-            for (b, &d) in self.grad_bias.iter_mut().zip(&*row) {
-                *b += d;
-            }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked just above.
+            unsafe { activation_and_bias_avx512(activation, y, dy, g, &mut self.grad_bias) };
+            return;
         }
+        activation_and_bias(activation, y, dy, g, &mut self.grad_bias);
     }
 
     /// Weight gradient of block `k`, `dW_k = dyᵀ · x`, and its input
@@ -373,6 +370,48 @@ impl<T: Float> Parameters<T> for Linear<T> {
             _ => (&mut self.bias, &self.grad_bias),
         }
     }
+}
+
+/// The pass of [`Linear::backward_activation_and_bias`]: row by row, `g`
+/// (first copied from `dy` if given) times the activation's derivative at
+/// `y`, summed into `grad_bias`. Element operations only (no reassociation
+/// across rows: each bias sum runs over the rows in order), so every vector
+/// width computes the same bits.
+#[inline(always)]
+fn activation_and_bias<T: Float>(
+    activation: Activation,
+    y: &Matrix<T>,
+    dy: Option<&Matrix<T>>,
+    g: &mut Matrix<T>,
+    grad_bias: &mut [T],
+) {
+    for r in 0..g.rows() {
+        let row = g.row_mut(r);
+        if let Some(dy) = dy {
+            row.copy_from_slice(dy.row(r));
+        }
+        activation.backward(y.row(r), row);
+        for (b, &d) in grad_bias.iter_mut().zip(&*row) {
+            *b += d;
+        }
+    }
+}
+
+/// [`activation_and_bias`] compiled for AVX-512 (16 lanes instead of SSE's
+/// 4): these passes were 4 % of the VAE encoder's backward.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn activation_and_bias_avx512<T: Float>(
+    activation: Activation,
+    y: &Matrix<T>,
+    dy: Option<&Matrix<T>>,
+    g: &mut Matrix<T>,
+    grad_bias: &mut [T],
+) {
+    activation_and_bias(activation, y, dy, g, grad_bias);
 }
 
 #[cfg(test)]
@@ -481,5 +520,36 @@ mod tests {
         );
         let max = layer.weight().iter().fold(0.0f32, |m, w| m.max(w.abs()));
         assert!(max > 0.9 * bound, "weights should fill the range");
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx512_activation_pass_computes_the_same_bits() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        let mut g = rng(21);
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for activation in [
+            Activation::Identity,
+            Activation::Relu,
+            Activation::Tanh,
+            Activation::ScaledTanh(2.5),
+        ] {
+            // 37 columns: whole vectors and a remainder; rows summed in order.
+            let y: Matrix<f32> = random_matrix(29, 37, &mut g).cast();
+            let dy: Matrix<f32> = random_matrix(29, 37, &mut g).cast();
+            for src in [None, Some(&dy)] {
+                let (mut g1, mut g2) = (dy.clone(), dy.clone());
+                g1.as_mut_slice().iter_mut().for_each(|x| *x *= 0.5);
+                g2.copy_from(&g1);
+                let (mut b1, mut b2) = (vec![0.0f32; 37], vec![0.0f32; 37]);
+                activation_and_bias(activation, &y, src, &mut g1, &mut b1);
+                // SAFETY: AVX-512F was detected above.
+                unsafe { activation_and_bias_avx512(activation, &y, src, &mut g2, &mut b2) };
+                assert_eq!(bits(g1.as_slice()), bits(g2.as_slice()), "{activation:?}");
+                assert_eq!(bits(&b1), bits(&b2), "{activation:?}");
+            }
+        }
     }
 }

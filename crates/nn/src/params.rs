@@ -54,10 +54,33 @@ pub fn polyak_update<T: Float>(
     let keep = T::from_f64(1.0 - tau);
     for i in 0..source.num_tensors() {
         let (dst, _) = target.tensor_mut(i);
-        for (d, &s) in dst.iter_mut().zip(source.tensor(i)) {
-            *d = tau_t * s + keep * *d;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked just above.
+            unsafe { blend_avx512(dst, source.tensor(i), tau_t, keep) };
+            continue;
         }
+        blend(dst, source.tensor(i), tau_t, keep);
     }
+}
+
+/// `d = tau · s + keep · d`, element by element (a multiply, a multiply and
+/// an add: the same bits at every vector width).
+#[inline(always)]
+fn blend<T: Float>(dst: &mut [T], src: &[T], tau: T, keep: T) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = tau * s + keep * *d;
+    }
+}
+
+/// [`blend`] compiled for AVX-512 (16 lanes instead of SSE's 4).
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn blend_avx512<T: Float>(dst: &mut [T], src: &[T], tau: T, keep: T) {
+    blend(dst, src, tau, keep);
 }
 
 /// Copies every parameter of `source` into `target`.
@@ -68,5 +91,36 @@ pub fn copy_params<T: Float>(target: &mut impl Parameters<T>, source: &impl Para
     assert_same_layout(target, source);
     for i in 0..source.num_tensors() {
         target.tensor_mut(i).0.copy_from_slice(source.tensor(i));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::rng;
+    use crate::{Activation, MlpBuilder};
+
+    #[test]
+    fn polyak_is_the_exact_blend_of_every_parameter() {
+        // θ' ← τθ + (1 − τ)θ' with f32 operations, on a network whose
+        // tensors are long enough for the AVX-512 path and its remainder.
+        let arch = MlpBuilder::paper_default(&[5, 2], 3, Activation::Tanh);
+        let source: crate::Mlp<f32> = arch.build(&mut rng(1)).unwrap();
+        let mut target: crate::Mlp<f32> = arch.build(&mut rng(2)).unwrap();
+        let before: Vec<Vec<f32>> = (0..target.num_tensors())
+            .map(|i| target.tensor(i).to_vec())
+            .collect();
+        polyak_update(&mut target, &source, 0.005);
+        let (tau, keep) = (0.005f32, (1.0 - 0.005f64) as f32);
+        for (i, old) in before.iter().enumerate() {
+            for ((&t, &s), &o) in target.tensor(i).iter().zip(source.tensor(i)).zip(old) {
+                assert_eq!(t.to_bits(), (tau * s + keep * o).to_bits(), "tensor {i}");
+            }
+        }
+        // τ = 1 copies.
+        polyak_update(&mut target, &source, 1.0);
+        for i in 0..target.num_tensors() {
+            assert_eq!(target.tensor(i), source.tensor(i));
+        }
     }
 }
