@@ -119,7 +119,7 @@ impl<T: Float> Linear<T> {
         let last = inputs.len() - 1;
         for (k, x) in inputs.iter().enumerate() {
             let finish = (k == last).then_some(Activation::Identity);
-            self.forward_block(k, x, y, k > 0, finish);
+            self.forward_block(k, x, y, k > 0, finish, None);
         }
     }
 
@@ -155,23 +155,7 @@ impl<T: Float> Linear<T> {
         }
     }
 
-    /// `y = x · W_kᵀ` for input block `k` (`y` resized to `rows × out`), or
-    /// `y += x · W_kᵀ` when `accumulate`; for the last block, `finish`
-    /// then adds the bias and applies the activation (fused into the
-    /// product's last pass over `y` where the kernel allows: the same
-    /// operations, one pass over `y` fewer).
-    pub(crate) fn forward_block(
-        &self,
-        k: usize,
-        x: &Matrix<T>,
-        y: &mut Matrix<T>,
-        accumulate: bool,
-        finish: Option<Activation>,
-    ) {
-        self.forward_block_packed(k, x, y, accumulate, finish, None);
-    }
-
-    /// Packs `W_kᵀ` for several [`Linear::forward_block_packed`] calls
+    /// Packs `W_kᵀ` for several [`Linear::forward_block`] calls
     /// with the same weights.
     pub(crate) fn pack_block(&self, k: usize, dst: &mut PackedB) {
         dst.pack(self.weight_t(k));
@@ -183,9 +167,14 @@ impl<T: Float> Linear<T> {
         View::new(&self.weight, self.offsets[k], n, width, self.in_features, 1).t()
     }
 
-    /// [`Linear::forward_block`] with `W_kᵀ` possibly packed already
-    /// ([`Linear::pack_block`]): the same bits, without packing it again.
-    pub(crate) fn forward_block_packed(
+    /// `y = x · W_kᵀ` for input block `k` (`y` resized to `rows × out`), or
+    /// `y += x · W_kᵀ` when `accumulate`; for the last block, `finish`
+    /// then adds the bias and applies the activation (fused into the
+    /// product's last pass over `y` where the kernel allows: the same
+    /// operations, one pass over `y` fewer). With `packed`, `W_kᵀ` packed
+    /// already by [`Linear::pack_block`]: the same bits, without packing it
+    /// again.
+    pub(crate) fn forward_block(
         &self,
         k: usize,
         x: &Matrix<T>,

@@ -365,11 +365,11 @@ impl<T: Float> Mlp<T> {
             let finish = Some(self.activations[l]);
             if l > 0 {
                 let finish = finish.filter(|_| !external);
-                layer.forward_block_packed(0, &before[l - 1], y, false, finish, pack(0));
+                layer.forward_block(0, &before[l - 1], y, false, finish, pack(0));
             }
             if external {
                 let k = usize::from(l > 0);
-                layer.forward_block_packed(k, &cache[l], y, l > 0, finish, pack(k));
+                layer.forward_block(k, &cache[l], y, l > 0, finish, pack(k));
             }
         }
     }
@@ -695,7 +695,7 @@ mod tests {
         // BCQ's networks (a 750-wide trunk on `[s, z]` with a scaled-tanh
         // head, the default critic) and DDPG's critic with the action at the
         // second layer; row counts below one micro-tile, inside one block,
-        // at block boundaries and across several blocks with a ragged end.
+        // at a block boundary and across several (balanced) blocks.
         let nets = [
             MlpBuilder::new()
                 .input_no_grad(11)
