@@ -9,6 +9,12 @@ use eval::mcap_log::RunLogReader;
 use eval::protocol::{EvalConfig, Evaluator};
 use eval::run::{Outcome, RunConfig, execute};
 
+/// Runs `config` to its end (no stop, no status), logging to `log` with
+/// checkpoints at `ckpt`.
+fn run_to_end(config: &RunConfig, log: &std::path::Path, ckpt: &std::path::Path) -> Outcome {
+    execute(config, log, ckpt, &AtomicBool::new(false), &mut |_| {}).unwrap()
+}
+
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("eval-protocol-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -170,14 +176,7 @@ fn a_stopped_run_resumes_to_the_same_metrics() {
     let mut config = run_config(random_batch(&cache, "Pendulum-v0", 1000));
     config.agent = AgentConfig::parse("DDPG", serde_json::json!({})).unwrap();
     let whole = dir.join("whole.mcap");
-    execute(
-        &config,
-        &whole,
-        &dir.join("whole.ckpt"),
-        &AtomicBool::new(false),
-        &mut |_| {},
-    )
-    .unwrap();
+    run_to_end(&config, &whole, &dir.join("whole.ckpt"));
 
     let (log, ckpt) = (dir.join("part.mcap"), dir.join("part.ckpt"));
     let stop = AtomicBool::new(false);
@@ -190,8 +189,7 @@ fn a_stopped_run_resumes_to_the_same_metrics() {
     assert_eq!(outcome, Outcome::Stopped);
     assert!(ckpt.exists());
     assert!(!RunLogReader::open(&log).unwrap().finished);
-    let outcome = execute(&config, &log, &ckpt, &AtomicBool::new(false), &mut |_| {}).unwrap();
-    assert_eq!(outcome, Outcome::Finished);
+    assert_eq!(run_to_end(&config, &log, &ckpt), Outcome::Finished);
     assert_eq!(
         payloads(&log),
         payloads(&whole),
@@ -237,14 +235,7 @@ fn an_offline_ddpg_on_a_concurrent_batch_is_not_the_behavioural_agent() {
     };
     assert_ne!(eval::run::agent_seed(&config.agent, seed), seed);
     let log = dir.join("run.mcap");
-    execute(
-        &config,
-        &log,
-        &dir.join("run.ckpt"),
-        &AtomicBool::new(false),
-        &mut |_| {},
-    )
-    .unwrap();
+    run_to_end(&config, &log, &dir.join("run.ckpt"));
     let r = RunLogReader::open(&log).unwrap();
     assert_eq!(r.behavioral_return[0].iteration, 0);
     assert_eq!(r.eval_return[0].iteration, 0);

@@ -193,24 +193,12 @@ pub(crate) fn matmul_gemm_crate<T: Float>(
 /// f32 broadcast kernel reads, so that the products (the row blocks of one
 /// batch in [`crate::Mlp::predict`]) do not each pack it again. The panels
 /// are what [`matmul`] would pack itself, so the results are the same bits.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Default)]
 pub(crate) struct PackedB {
     data: Vec<Line>,
     /// Shape of the packed `B` (`k × n`); `None` when nothing is packed
     /// (no AVX-512, not `f32`), and the products fall back to [`matmul`].
     shape: Option<(usize, usize)>,
-}
-
-impl std::fmt::Debug for Line {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Line")
-    }
-}
-
-impl PartialEq for Line {
-    fn eq(&self, other: &Self) -> bool {
-        self.0.map(f32::to_bits) == other.0.map(f32::to_bits)
-    }
 }
 
 impl PackedB {

@@ -202,7 +202,7 @@ pub const PREDICT_ROWS: usize = 144;
 
 /// The scratch of [`Mlp::predict`]: one block's gathered inputs and layer
 /// outputs, and the packed weights (per layer, per input block).
-#[derive(Debug, Default)]
+#[derive(Default)]
 struct Predict<T> {
     inputs: Vec<Matrix<T>>,
     outputs: Vec<Matrix<T>>,
