@@ -600,6 +600,22 @@ mod avx512 {
     };
     use std::arch::x86_64::*;
 
+    /// `prefetchw`: fetch the cache line of `p` into L1 in the exclusive
+    /// state, ready to be written. A hint only: it never faults (any
+    /// address will do) and changes no value.
+    #[inline(always)]
+    fn prefetch_for_write(p: *const f32) {
+        // SAFETY: `prefetchw` reads and writes no memory or register
+        // visibly and cannot fault; every x86-64 CPU with AVX-512 has it.
+        unsafe {
+            std::arch::asm!(
+                "prefetchw [{0}]",
+                in(reg) p,
+                options(nostack, preserves_flags, readonly)
+            )
+        };
+    }
+
     /// Lane mask of the first `n` (≤ 16) lanes.
     #[inline(always)]
     fn lanes(n: usize) -> __mmask16 {
@@ -631,6 +647,18 @@ mod avx512 {
         let mut acc = [[_mm512_setzero_ps(); NV]; M];
         // SAFETY (whole body): addresses as promised by the caller.
         unsafe {
+            // The tile of `C` is written at the end, mostly to lines that
+            // left the caches since the last use of the buffer (an
+            // iteration ago): ask for them now, so the stores do not wait
+            // for them one by one (3–6 % on a BCQ iteration, measured).
+            // (Masked lanes may lie past the end of `C`: hence `wrapping_add`.)
+            for r in 0..M {
+                let row = c.wrapping_add(r * ldc);
+                for v in 0..NV {
+                    prefetch_for_write(row.wrapping_add(16 * v));
+                }
+                prefetch_for_write(row.wrapping_add(16 * NV - 1));
+            }
             if load_c {
                 for (r, row) in acc.iter_mut().enumerate() {
                     for (v, x) in row.iter_mut().enumerate() {
