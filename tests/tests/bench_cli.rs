@@ -1,4 +1,5 @@
-//! `batchrl bench nn` as a user runs it (timings are not checked, only the table).
+//! `batchrl bench nn` and `bench agent` as a user runs them (timings are not
+//! checked, only the tables).
 
 use e2e::batchrl;
 
@@ -30,5 +31,29 @@ fn bench_nn_prints_gflops_against_the_sgemm_peak() {
         assert!(line.trim_end().ends_with('%'), "{line}");
     }
     let o = batchrl(&["bench", "nn", "--seconds", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn bench_agent_prints_iterations_and_the_share_of_the_peak() {
+    let o = batchrl(&["bench", "agent", "--agents", "BC", "--seconds", "0.05"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8(o.stdout).unwrap();
+    for dims in ["(11, 3)", "(17, 6)"] {
+        let line = table
+            .lines()
+            .find(|l| l.starts_with("BC ") && l.contains(dims))
+            .unwrap_or_else(|| panic!("no BC {dims} row in\n{table}"));
+        // iter/s, GFLOP/iter, GFLOP/s, peak, then the share with its '%'.
+        let numbers: Vec<f64> = line
+            .split_whitespace()
+            .skip(3)
+            .map(|x| x.trim_end_matches('%').parse().unwrap())
+            .collect();
+        assert_eq!(numbers.len(), 5, "{line}");
+        assert!(numbers.iter().all(|&x| x > 0.0), "{line}");
+        assert!(line.trim_end().ends_with('%'), "{line}");
+    }
+    let o = batchrl(&["bench", "agent", "--agents", "NoSuchAgent"]);
     assert_eq!(o.status.code(), Some(2));
 }

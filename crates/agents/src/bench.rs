@@ -3,7 +3,7 @@
 //! single-core sgemm peak measured in the same run.
 
 use std::fmt;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use rand::{RngExt, SeedableRng};
 
@@ -20,16 +20,10 @@ pub struct AgentBench {
     pub iterations_per_s: f64,
     /// GFLOP in the matrix products of one iteration.
     pub gflop_per_iteration: f64,
-    /// The single-core sgemm peak (GFLOP/s, 2048³) sampled before, between
-    /// and after this row's [`ROUNDS`] rounds: the median of the samples.
+    /// The single-core sgemm peak (GFLOP/s, 2048³) measured in alternation
+    /// with this row's iterations ([`nn::bench::paired`]).
     pub peak_gflops: f64,
 }
-
-/// Rounds each agent's timing is split into, with a sample of the sgemm
-/// peak before each and after the last, so that a row's share of the peak
-/// compares numbers taken within the same seconds (this machine's throughput
-/// drifts by several per cent from one minute to the next).
-pub const ROUNDS: usize = 6;
 
 impl AgentBench {
     /// Achieved GFLOP/s.
@@ -55,8 +49,7 @@ impl fmt::Display for AgentBenchReport {
         writeln!(
             f,
             "agent bench: one thread, f32; % peak against the single-core sgemm peak (2048³) \
-             sampled {} times around each row (median)",
-            ROUNDS + 1
+             measured in alternation with each row's iterations (both means over the same seconds)"
         )?;
         writeln!(
             f,
@@ -101,38 +94,27 @@ pub fn random_transitions(dims: Dims, n: usize, seed: u64) -> Transitions {
 }
 
 /// Times `agent`'s training iterations on random data for about `budget`
-/// (after a few warm-up iterations that size every buffer) in [`ROUNDS`]
-/// rounds, with `peak` sampled before each round and after the last.
+/// (after a few warm-up iterations that size every buffer), in alternation
+/// with products of the sgemm peak on `sampler`.
 pub fn measure(
     agent: &mut dyn Agent,
     dims: Dims,
     budget: Duration,
-    peak: &mut dyn FnMut() -> f64,
+    sampler: &mut nn::bench::PeakSampler,
 ) -> AgentBench {
     let data = random_transitions(dims, 10_000, 0);
     for _ in 0..3 {
         agent.train(&data);
     }
-    let round = budget / ROUNDS as u32;
-    let (mut n, mut seconds, mut peaks) = (0u64, 0.0, Vec::with_capacity(ROUNDS + 1));
-    for _ in 0..ROUNDS {
-        peaks.push(peak());
-        let start = Instant::now();
-        let mut k = 0u64;
-        while k < 1 || start.elapsed() < round {
-            agent.train(&data);
-            k += 1;
-        }
-        seconds += start.elapsed().as_secs_f64();
-        n += k;
-    }
-    peaks.push(peak());
+    let timed = nn::bench::paired(budget, sampler, || {
+        agent.train(&data);
+    });
     AgentBench {
         agent: agent.name().to_string(),
         dims: (dims.state_dim, dims.action_dim),
-        iterations_per_s: n as f64 / seconds,
+        iterations_per_s: timed.calls as f64 / timed.seconds,
         gflop_per_iteration: agent.flops_per_iteration() / 1e9,
-        peak_gflops: nn::bench::median(peaks),
+        peak_gflops: timed.peak_gflops,
     }
 }
 
@@ -155,9 +137,7 @@ pub fn run(
         };
         for name in agents {
             let mut agent = make(name, dims, 0)?;
-            rows.push(measure(agent.as_mut(), dims, budget, &mut || {
-                sampler.sample()
-            }));
+            rows.push(measure(agent.as_mut(), dims, budget, &mut sampler));
         }
     }
     Ok(AgentBenchReport { rows })

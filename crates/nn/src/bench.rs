@@ -41,17 +41,14 @@ pub struct BenchCase {
     pub name: String,
     /// Floating-point operations of one run (matrix products only).
     pub flops: f64,
-    /// Median wall time of one run, in seconds.
+    /// Mean wall time of one run, in seconds.
     pub seconds: f64,
-    /// The sgemm peak (GFLOP/s) sampled between this case's rounds: the
-    /// median of [`ROUNDS`]` + 1` samples, so that the case's share of the
-    /// peak compares numbers taken within the same seconds (this machine's
-    /// throughput drifts by several per cent from one minute to the next).
+    /// The sgemm peak (GFLOP/s) measured in alternation with this case
+    /// ([`paired`]); for the peak's own row, its rate.
     pub peak_gflops: f64,
 }
 
-/// Rounds each case is timed in; the sgemm peak is sampled before each round
-/// and after the last ([`ROUNDS`]` + 1` samples).
+/// Rounds the peak's own row is timed in (its median round is reported).
 pub const ROUNDS: usize = 7;
 
 impl BenchCase {
@@ -69,8 +66,8 @@ impl BenchCase {
 /// The results of [`run`]: the peak and every case.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BenchReport {
-    /// The large square sgemm that defines 100 % (its own `peak_gflops` is
-    /// the median of every sample taken during the run).
+    /// The large square sgemm on its own, at the start of the run (each
+    /// case's share is against the peak measured with it).
     pub peak: BenchCase,
     /// The network cases.
     pub cases: Vec<BenchCase>,
@@ -81,7 +78,7 @@ impl fmt::Display for BenchReport {
         writeln!(f, "nn bench: f32, one thread, {}", crate::matmul::BACKEND)?;
         writeln!(
             f,
-            "% peak: against the sgemm peak sampled before, between and after the {ROUNDS} rounds of each case (median)"
+            "% peak: against the sgemm peak measured in alternation with each case (both means over the same seconds)"
         )?;
         writeln!(
             f,
@@ -110,26 +107,84 @@ pub fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
-/// Median time of one call of `f`, from [`ROUNDS`] rounds that together
-/// take about `budget`, and the median of the samples of `peak` taken
-/// before each round and after the last.
-fn time(budget: Duration, peak: &mut dyn FnMut() -> f64, mut f: impl FnMut()) -> (f64, f64) {
+/// Median time of one call of `f` over [`ROUNDS`] rounds that together take
+/// about `budget` (for the peak's own row, which has nothing to pair with).
+fn time(budget: Duration, mut f: impl FnMut()) -> f64 {
     let start = Instant::now();
     f();
     let once = start.elapsed().as_secs_f64().max(1e-7);
     let per_round = ((budget.as_secs_f64() / ROUNDS as f64 / once) as usize).max(1);
-    let mut peaks = Vec::with_capacity(ROUNDS + 1);
-    let mut times = Vec::with_capacity(ROUNDS);
-    for _ in 0..ROUNDS {
-        peaks.push(peak());
+    let times = (0..ROUNDS)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..per_round {
+                f();
+            }
+            t.elapsed().as_secs_f64() / per_round as f64
+        })
+        .collect();
+    median(times)
+}
+
+/// A function timed in alternation with the sgemm peak ([`paired`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Paired {
+    /// Calls of the function.
+    pub calls: u64,
+    /// Seconds spent in those calls.
+    pub seconds: f64,
+    /// The sgemm peak over the same span (GFLOP/s): the mean rate of the
+    /// faster of the two kernels the products alternated between.
+    pub peak_gflops: f64,
+}
+
+/// Fewest peak products [`paired`] takes (so at least two per kernel).
+pub const MIN_PEAK_PRODUCTS: u32 = 4;
+
+/// Times `f` for about `budget` in chunks, each about as long as one peak
+/// product, with a peak product before every chunk and after the last,
+/// alternately through this crate's kernels and the `gemm` crate.
+///
+/// This machine's throughput drifts by tens of per cent within seconds (it
+/// shares its cores), so a share of the peak is only meaningful when both
+/// rates are taken over the same seconds: here they interleave at the
+/// granularity of one product (~0.15 s at 2048³) and both are means over
+/// the whole span. The faster kernel's mean is the peak, so no case is
+/// flattered by a slow reference.
+pub fn paired(budget: Duration, sampler: &mut PeakSampler, mut f: impl FnMut()) -> Paired {
+    let start = Instant::now();
+    f();
+    let once = start.elapsed().as_secs_f64().max(1e-7);
+    // (products, seconds) through our kernels and through the gemm crate.
+    let mut kernels = [(0u32, 0.0f64); 2];
+    let mut product = |kernels: &mut [(u32, f64); 2]| {
+        let which = usize::from(kernels[0].0 > kernels[1].0);
+        let seconds = sampler.once(which == 1);
+        kernels[which].0 += 1;
+        kernels[which].1 += seconds;
+        seconds
+    };
+    let chunk = ((product(&mut kernels) / once).round() as u64).max(1);
+    let (mut calls, mut seconds) = (0u64, 0.0);
+    while seconds < budget.as_secs_f64() || kernels[0].0 + kernels[1].0 < MIN_PEAK_PRODUCTS {
         let t = Instant::now();
-        for _ in 0..per_round {
+        for _ in 0..chunk {
             f();
         }
-        times.push(t.elapsed().as_secs_f64() / per_round as f64);
+        seconds += t.elapsed().as_secs_f64();
+        calls += chunk;
+        product(&mut kernels);
     }
-    peaks.push(peak());
-    (median(times), median(peaks))
+    let flops = sampler.flops();
+    let peak_gflops = kernels
+        .iter()
+        .map(|&(n, s)| f64::from(n) * flops / s / 1e9)
+        .fold(0.0, f64::max);
+    Paired {
+        calls,
+        seconds,
+        peak_gflops,
+    }
 }
 
 fn filled(rows: usize, cols: usize) -> Matrix<f32> {
@@ -147,12 +202,12 @@ fn case(
     sampler: &mut PeakSampler,
     f: impl FnMut(),
 ) -> BenchCase {
-    let (seconds, peak_gflops) = time(budget, &mut || sampler.sample(), f);
+    let timed = paired(budget, sampler, f);
     BenchCase {
         name,
         flops,
-        seconds,
-        peak_gflops,
+        seconds: timed.seconds / timed.calls as f64,
+        peak_gflops: timed.peak_gflops,
     }
 }
 
@@ -238,10 +293,8 @@ fn linear_cases(
     }));
 }
 
-/// Samples this machine's single-core sgemm peak: each [`PeakSampler::sample`]
-/// times one square `n × n × n` product through the networks' GEMM and one
-/// through the `gemm` crate and returns the faster's GFLOP/s, so that no
-/// network case is flattered by a slow reference.
+/// This machine's single-core sgemm peak: one square `n × n × n` product,
+/// through the networks' GEMM or through the `gemm` crate (see [`paired`]).
 pub struct PeakSampler {
     n: usize,
     a: Matrix<f32>,
@@ -280,12 +333,6 @@ impl PeakSampler {
         }
         t.elapsed().as_secs_f64()
     }
-
-    /// One sample of the peak, in GFLOP/s.
-    pub fn sample(&mut self) -> f64 {
-        let seconds = self.once(false).min(self.once(true));
-        self.flops() / seconds / 1e9
-    }
 }
 
 /// The sgemm peak as a case of its own: the square product through the
@@ -293,11 +340,10 @@ impl PeakSampler {
 /// timed for about `budget`.
 pub fn sgemm_peak(n: usize, budget: Duration) -> BenchCase {
     let mut sampler = PeakSampler::new(n);
-    let mut no_peak = || f64::NAN;
-    let (ours, _) = time(budget, &mut no_peak, || {
+    let ours = time(budget, || {
         sampler.once(false);
     });
-    let (reference, _) = time(budget, &mut no_peak, || {
+    let reference = time(budget, || {
         sampler.once(true);
     });
     let seconds = ours.min(reference);
@@ -358,6 +404,28 @@ pub fn run(opts: &BenchOptions) -> BenchReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paired_alternates_the_two_kernels_around_every_chunk() {
+        let mut sampler = PeakSampler::new(32);
+        let mut calls = 0u64;
+        let timed = paired(Duration::from_millis(2), &mut sampler, || {
+            calls += 1;
+            std::hint::black_box(&mut calls);
+        });
+        // Every call timed is counted, and the budget was spent in them.
+        assert_eq!(
+            timed.calls,
+            calls - 1,
+            "the first call only sizes the chunks"
+        );
+        assert!(timed.seconds >= 0.002 && timed.peak_gflops > 0.0);
+        // With a budget of zero, the minimum of products still brackets
+        // at least three chunks.
+        let mut chunks = 0;
+        let timed = paired(Duration::ZERO, &mut sampler, || chunks += 1);
+        assert!(timed.calls >= 3 && timed.calls == chunks - 1);
+    }
 
     #[test]
     fn report_lists_every_case() {

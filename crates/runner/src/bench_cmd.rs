@@ -22,7 +22,7 @@ pub enum BenchCommand {
     },
     /// Training iterations/s of each agent at Hopper (11, 3) and HalfCheetah
     /// (17, 6) sizes, single-threaded, with GFLOP/s against the single-core
-    /// sgemm peak sampled before, between and after each row's rounds.
+    /// sgemm peak, measured in alternation with each row's iterations.
     Agent {
         /// Seconds of timing per agent and size.
         #[arg(long, default_value_t = 3.0)]
@@ -32,8 +32,8 @@ pub enum BenchCommand {
         agents: Vec<String>,
     },
     /// GFLOP/s of the networks that dominate BCQ (forward, backward and
-    /// inference), next to this machine's single-core sgemm peak sampled
-    /// around each case.
+    /// inference), next to this machine's single-core sgemm peak measured in
+    /// alternation with each case.
     Nn {
         /// Seconds of timing per case.
         #[arg(long, default_value_t = 1.5)]
