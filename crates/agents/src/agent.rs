@@ -364,6 +364,33 @@ pub(crate) fn check_header(ckpt: &Checkpoint, agent: &dyn Agent) -> Result<u64, 
         .ok_or_else(|| AgentError::Mismatch("iteration count missing".into()))
 }
 
+/// The rows of `parts` one after another (`torch.cat(parts, 0)`).
+pub(crate) fn stack_rows(parts: &[&Matrix<f32>], out: &mut Matrix<f32>) {
+    let cols = parts.first().map_or(0, |m| m.cols());
+    out.resize(parts.iter().map(|m| m.rows()).sum(), cols);
+    let mut at = 0;
+    for m in parts {
+        assert_eq!(m.cols(), cols, "stacked matrices differ in width");
+        let len = m.as_slice().len();
+        out.as_mut_slice()[at..at + len].copy_from_slice(m.as_slice());
+        at += len;
+    }
+}
+
+/// Rows `0..first` of `x` into `head`, the rest into `tail`.
+pub(crate) fn split_rows(
+    x: &Matrix<f32>,
+    first: usize,
+    head: &mut Matrix<f32>,
+    tail: &mut Matrix<f32>,
+) {
+    let split = first * x.cols();
+    head.resize(first, x.cols());
+    head.as_mut_slice().copy_from_slice(&x.as_slice()[..split]);
+    tail.resize(x.rows() - first, x.cols());
+    tail.as_mut_slice().copy_from_slice(&x.as_slice()[split..]);
+}
+
 /// `out[i·n + k] = x[i]` for k < n: each row repeated `n` times in place
 /// (PyTorch's `repeat_interleave(x, n, 0)`).
 pub(crate) fn repeat_rows(x: &Matrix<f32>, n: usize, out: &mut Matrix<f32>) {

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{
     Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
-    load_rng, repeat_rows, require, rngs, save_header, save_rng,
+    load_rng, repeat_rows, require, rngs, save_header, save_rng, split_rows, stack_rows,
 };
 use crate::nets::{Trained, default_mlp, negative_mean_grad, perturb};
 
@@ -175,6 +175,8 @@ pub struct Bcq {
     // Buffers reused across iterations.
     batch: MiniBatch,
     next_rep: Matrix<f32>,
+    states: Matrix<f32>,
+    sampled_next: Matrix<f32>,
     perturbed: Matrix<f32>,
     next_q1: Matrix<f32>,
     target: Matrix<f32>,
@@ -244,6 +246,8 @@ impl Bcq {
             iterations: 0,
             batch: MiniBatch::default(),
             next_rep: Matrix::zeros(0, 0),
+            states: Matrix::zeros(0, 0),
+            sampled_next: Matrix::zeros(0, 0),
             perturbed: Matrix::zeros(0, 0),
             next_q1: Matrix::zeros(0, 0),
             target: Matrix::zeros(0, 0),
@@ -281,14 +285,36 @@ impl Bcq {
         &self.perturbed
     }
 
+    /// The actions G_ω samples for the `n` repetitions of each next state
+    /// (eq. 14's target, into `self.sampled_next`) and for each state (the
+    /// actor step, into `self.sampled`), decoded in one pass: the VAE does
+    /// not change between the two uses (only the critics are stepped in
+    /// between, and they draw no noise), and the latents are drawn in the
+    /// order of the rows, next states first, so the generator yields exactly
+    /// what two separate samplings at the two steps would.
+    fn sample_actions(&mut self) {
+        repeat_rows(
+            &self.batch.next_state,
+            self.config.n_target,
+            &mut self.next_rep,
+        );
+        stack_rows(&[&self.next_rep, &self.batch.state], &mut self.states);
+        let sampled = self.vae.decode(&self.states, &mut self.rng);
+        split_rows(
+            sampled,
+            self.next_rep.rows(),
+            &mut self.sampled_next,
+            &mut self.sampled,
+        );
+    }
+
     /// Eq. 14's target for the current mini-batch into `self.target`:
     /// `y = r + not_done · γ · max_i [λ min_j Q'_j(s', ã_i) + (1 − λ) max_j Q'_j(s', ã_i)]`
-    /// with `ã_i = clip(a_i + ξ'(s', a_i))`, `a_i ~ G_ω(s')`.
+    /// with `ã_i = clip(a_i + ξ'(s', a_i))`, `a_i ~ G_ω(s')` (`self.sampled_next`).
     fn critic_target(&mut self) {
         let c = &self.config;
         let (n, max) = (c.n_target, self.dims.max_action as f32);
-        repeat_rows(&self.batch.next_state, n, &mut self.next_rep);
-        let sampled = self.vae.decode(&self.next_rep, &mut self.rng);
+        let sampled = &self.sampled_next;
         let xi = self.actor.target().predict(&[&self.next_rep, sampled]);
         perturb(sampled, xi, max, &mut self.perturbed, None);
         let q1 = self
@@ -360,6 +386,7 @@ impl Agent for Bcq {
         self.vae_opt.step(&mut self.vae);
 
         // 2. Critic step, eq. 14: both critics regress on the same target.
+        self.sample_actions();
         self.critic_target();
         let mut critic_loss = 0.0;
         for critic in [&mut self.critic1, &mut self.critic2] {
@@ -369,9 +396,8 @@ impl Agent for Bcq {
             critic.opt.step(&mut critic.net);
         }
 
-        // 3. Actor step, eq. 13: maximise Q1(s, a + ξ(s, a)), a ~ G_ω(s) detached.
-        let sampled = self.vae.decode(&self.batch.state, &mut self.rng);
-        self.sampled.copy_from(sampled);
+        // 3. Actor step, eq. 13: maximise Q1(s, a + ξ(s, a)), a ~ G_ω(s)
+        // detached (`self.sampled`, drawn with the target's samples).
         let xi = self.actor.net.forward(&[&self.batch.state, &self.sampled]);
         perturb(
             &self.sampled,
@@ -598,6 +624,29 @@ mod tests {
         assert!(moved > 0.0, "the perturbation is not identically zero");
         let acted = bcq.act(&s);
         assert!(acted.as_slice().iter().all(|v| v.abs() <= 2.0));
+    }
+
+    #[test]
+    fn one_decoding_pass_samples_what_two_would() {
+        // `sample_actions` decodes the next states and the states together;
+        // that must be what decoding them one after the other gives.
+        let mut bcq = Bcq::new(BcqConfig::default(), DIMS, 0).unwrap();
+        let mut rng = AgentRng::seed_from_u64(4);
+        let mut states =
+            |rows| Matrix::from_fn(rows, DIMS.state_dim, |_, _| rng.random_range(-1.0..1.0));
+        let (next, now) = (states(1000), states(100));
+        let (mut both, mut head, mut tail) = (
+            Matrix::zeros(0, 0),
+            Matrix::zeros(0, 0),
+            Matrix::zeros(0, 0),
+        );
+        stack_rows(&[&next, &now], &mut both);
+        let vae = bcq.vae_mut();
+        let one = vae.decode(&both, &mut AgentRng::seed_from_u64(9)).clone();
+        split_rows(&one, 1000, &mut head, &mut tail);
+        let mut apart = AgentRng::seed_from_u64(9);
+        assert_eq!(&head, vae.decode(&next, &mut apart));
+        assert_eq!(&tail, vae.decode(&now, &mut apart));
     }
 
     #[test]
