@@ -200,8 +200,40 @@ fn update<T: Float>(theta: &mut [T], grad: &[T], m: &mut [T], v: &mut [T], k: &C
     }
 }
 
-/// [`update`] compiled for AVX-512 (16 lanes of f32 instead of SSE's 4): the
-/// optimiser step was an eighth of a BC iteration.
+/// `RN(1/c)`, the `f32` nearest to `1/c`: the `f64` quotient rounded to
+/// `f32`, then the nearest of it and its two neighbours (the double
+/// rounding can miss by one ulp; each product `c·y` is exact in `f64`, and
+/// so is `1 − c·y`). `None` unless `c` and `1/c` are normal numbers.
+fn reciprocal_rn(c: f32) -> Option<f32> {
+    let y = (1.0 / f64::from(c)) as f32;
+    if !(c.is_normal() && c > 0.0 && y.is_normal()) {
+        return None;
+    }
+    let miss = |y: f32| (1.0 - f64::from(c) * f64::from(y)).abs();
+    [y.next_down(), y, y.next_up()]
+        .into_iter()
+        .min_by(|&a, &b| miss(a).total_cmp(&miss(b)))
+}
+
+/// [`update`] for `f32` on AVX-512 (16 lanes at a time), with the same
+/// IEEE operations in the same order, except that the division by the
+/// per-step constant `c = √(1 − β₂ᵗ)` is done without the divider, whose
+/// throughput bounds this loop (a square root and two divisions per
+/// parameter): with `y = RN(1/c)`,
+///
+/// ```text
+/// q₀ = x·y,  q₁ = q₀ + (x − c·q₀)·y,  q₂ = q₁ + (x − c·q₁)·y   (each step one FMA)
+/// ```
+///
+/// `q₂` is `RN(x / c)`, the quotient division returns, by Markstein's
+/// theorem (a quotient within one ulp of `x / c`, corrected once with a
+/// reciprocal within half an ulp of `1/c` and an exact FMA remainder,
+/// rounds correctly) applied to `q₁`, which is within one ulp because `q₀`
+/// is within two; the theorem needs no underflow or overflow, and here
+/// `x = √v` is zero or at least 2⁻⁷⁵ and `c ≤ 1` is normal. Lanes whose
+/// `q₀` is not finite (`v` infinite or NaN) take the division itself. The
+/// result is tested against the division exhaustively over the
+/// significands of `x` for the constants of the first steps.
 ///
 /// # Safety
 /// The CPU must support AVX-512F.
@@ -214,7 +246,104 @@ unsafe fn update_avx512<T: Float>(
     v: &mut [T],
     k: &Constants<T>,
 ) {
-    update(theta, grad, m, v, k);
+    let is_f32 = std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>();
+    let reciprocal = (is_f32 && !k.unit_bc2)
+        .then(|| reciprocal_rn(k.bc2_sqrt.to_f64() as f32))
+        .flatten();
+    match reciprocal {
+        // SAFETY: `T` is `f32` (`is_f32`), so the slices and constants are
+        // `f32`'s; AVX-512F as the caller promised.
+        Some(y) => unsafe {
+            update_f32_avx512(
+                &mut *(std::ptr::from_mut(theta) as *mut [f32]),
+                &*(std::ptr::from_ref(grad) as *const [f32]),
+                &mut *(std::ptr::from_mut(m) as *mut [f32]),
+                &mut *(std::ptr::from_mut(v) as *mut [f32]),
+                &*std::ptr::from_ref(k).cast::<Constants<f32>>(),
+                y,
+            )
+        },
+        _ => update(theta, grad, m, v, k),
+    }
+}
+
+/// `x / c` for one vector, `y = RN(1/c)` (see [`update_avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn divide_by_constant(
+    x: std::arch::x86_64::__m512,
+    c: std::arch::x86_64::__m512,
+    y: std::arch::x86_64::__m512,
+) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let q0 = _mm512_mul_ps(x, y);
+    let q1 = _mm512_fmadd_ps(_mm512_fnmadd_ps(c, q0, x), y, q0);
+    let q2 = _mm512_fmadd_ps(_mm512_fnmadd_ps(c, q1, x), y, q1);
+    // Infinite or NaN lanes: what the division gives (∞ / c = ∞).
+    let finite = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(_mm512_abs_ps(q0), _mm512_set1_ps(f32::INFINITY));
+    if finite == 0xFFFF {
+        q2
+    } else {
+        _mm512_mask_blend_ps(finite, _mm512_div_ps(x, c), q2)
+    }
+}
+
+/// The body of [`update_avx512`] for `f32`; the tail (under 16 elements)
+/// goes through [`update`] with the division.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn update_f32_avx512(
+    theta: &mut [f32],
+    grad: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    k: &Constants<f32>,
+    reciprocal: f32,
+) {
+    use std::arch::x86_64::*;
+    let n = theta.len();
+    assert!(grad.len() == n && m.len() == n && v.len() == n);
+    let set = _mm512_set1_ps;
+    let (b1c, b2, b2c, eps, wd, step) = (
+        set(k.b1c),
+        set(k.b2),
+        set(k.b2c),
+        set(k.eps),
+        set(k.wd),
+        set(k.step_size),
+    );
+    let (c, y) = (set(k.bc2_sqrt), set(reciprocal));
+    let body = n - n % 16;
+    for i in (0..body).step_by(16) {
+        // SAFETY: `i + 16 <= n`, the length of all four slices.
+        unsafe {
+            let (tp, gp) = (theta.as_mut_ptr().add(i), grad.as_ptr().add(i));
+            let (mp, vp) = (m.as_mut_ptr().add(i), v.as_mut_ptr().add(i));
+            let p = _mm512_loadu_ps(tp);
+            let mut g = _mm512_loadu_ps(gp);
+            if k.decay {
+                g = _mm512_add_ps(g, _mm512_mul_ps(wd, p));
+            }
+            let m0 = _mm512_loadu_ps(mp);
+            let m1 = _mm512_add_ps(m0, _mm512_mul_ps(b1c, _mm512_sub_ps(g, m0)));
+            let v1 = _mm512_add_ps(
+                _mm512_mul_ps(b2, _mm512_loadu_ps(vp)),
+                _mm512_mul_ps(_mm512_mul_ps(b2c, g), g),
+            );
+            let denom = _mm512_add_ps(divide_by_constant(_mm512_sqrt_ps(v1), c, y), eps);
+            let p1 = _mm512_sub_ps(p, _mm512_mul_ps(step, _mm512_div_ps(m1, denom)));
+            _mm512_storeu_ps(tp, p1);
+            _mm512_storeu_ps(mp, m1);
+            _mm512_storeu_ps(vp, v1);
+        }
+    }
+    update(
+        &mut theta[body..],
+        &grad[body..],
+        &mut m[body..],
+        &mut v[body..],
+        k,
+    );
 }
 
 #[cfg(test)]
@@ -231,33 +360,111 @@ mod tests {
         }
         let n = 1037;
         let f = |k: usize| ((k * 7919 % 1000) as f32 / 500.0 - 1.0) * 1e-2;
-        let (theta, grad): (Vec<f32>, Vec<f32>) =
+        let (theta, mut grad): (Vec<f32>, Vec<f32>) =
             ((0..n).map(f).collect(), (0..n).map(|k| f(k + 3)).collect());
-        let (m, v): (Vec<f32>, Vec<f32>) = (
+        let (m, mut v): (Vec<f32>, Vec<f32>) = (
             (0..n).map(|k| f(k + 5)).collect(),
             (0..n).map(|k| f(k + 9).abs()).collect(),
         );
-        let k = Constants {
-            step_size: 1e-3,
-            bc2_sqrt: 0.03,
-            b1c: 0.1,
-            b2: 0.999,
-            b2c: 1e-3,
-            eps: 1e-8,
-            wd: 1e-2,
-            decay: true,
-            unit_bc2: false,
-        };
-        let (mut t1, mut m1, mut v1) = (theta.clone(), m.clone(), v.clone());
-        let (mut t2, mut m2, mut v2) = (theta, m, v);
-        update(&mut t1, &grad, &mut m1, &mut v1, &k);
-        // SAFETY: AVX-512F was detected above.
-        unsafe { update_avx512(&mut t2, &grad, &mut m2, &mut v2, &k) };
-        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        assert_eq!(
-            (bits(&t1), bits(&m1), bits(&v1)),
-            (bits(&t2), bits(&m2), bits(&v2))
-        );
+        // Moments that are zero, subnormal or overflow, and a NaN gradient.
+        (v[0], grad[0]) = (0.0, 0.0);
+        v[1] = f32::MIN_POSITIVE / 8.0;
+        (v[2], grad[2]) = (f32::MAX, 1e25);
+        grad[3] = f32::NAN;
+        v[40] = 1e30;
+        for (bc2_sqrt, decay) in [
+            (0.03, true),
+            (bias_correction(0.999, 1.0), false),
+            (1.0, false),
+        ] {
+            let k = Constants {
+                step_size: 1e-3,
+                bc2_sqrt,
+                b1c: 0.1,
+                b2: 0.999,
+                b2c: 1e-3,
+                eps: 1e-8,
+                wd: 1e-2,
+                decay,
+                unit_bc2: bc2_sqrt == 1.0,
+            };
+            let (mut t1, mut m1, mut v1) = (theta.clone(), m.clone(), v.clone());
+            let (mut t2, mut m2, mut v2) = (theta.clone(), m.clone(), v.clone());
+            update(&mut t1, &grad, &mut m1, &mut v1, &k);
+            // SAFETY: AVX-512F was detected above.
+            unsafe { update_avx512(&mut t2, &grad, &mut m2, &mut v2, &k) };
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                (bits(&t1), bits(&m1), bits(&v1)),
+                (bits(&t2), bits(&m2), bits(&v2))
+            );
+            assert!(v1[2].is_infinite() && t1[3].is_nan());
+        }
+    }
+
+    /// `√(1 − β₂ᵗ)` in `f32`, as [`Adam::step`] computes it.
+    fn bias_correction(beta2: f64, t: f64) -> f32 {
+        (1.0 - beta2.powf(t)).sqrt() as f32
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn dividing_by_the_bias_correction_without_the_divider_is_exact() {
+        use std::arch::x86_64::*;
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        // The constants of the first steps (where they change fastest) and
+        // a spread of later ones, for β₂ = 0.999 and two other values.
+        let mut constants: Vec<f32> = (1..=16)
+            .chain([64, 100, 333, 1000, 4096, 10_000, 16_000])
+            .map(|t| bias_correction(0.999, f64::from(t)))
+            .collect();
+        constants.extend([1, 7, 50].map(|t| bias_correction(0.99, f64::from(t))));
+        constants.extend([
+            0.5,
+            0.75,
+            1.0 - f32::EPSILON / 2.0,
+            1e-3,
+            0.1 + f32::EPSILON,
+        ]);
+        // Every significand of x at four binades (from the smallest √v of a
+        // subnormal v to the largest finite), then special values.
+        let specials = [
+            0.0,
+            f32::MIN_POSITIVE,
+            1.0,
+            f32::MAX.sqrt(),
+            f32::MAX,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        let mut xs: Vec<f32> = Vec::with_capacity(1 << 23);
+        let mut mismatches = 0;
+        for exponent in [-75, 0, 1, 63] {
+            xs.clear();
+            xs.extend((0..1u32 << 23).map(|s| f32::from_bits(((exponent + 127) as u32) << 23 | s)));
+            xs.extend(specials);
+            for &c in &constants {
+                let y = reciprocal_rn(c).unwrap();
+                for chunk in xs.chunks_exact(16) {
+                    // SAFETY: AVX-512F was detected above; 16 floats.
+                    mismatches += unsafe {
+                        let (cv, yv) = (_mm512_set1_ps(c), _mm512_set1_ps(y));
+                        let x = _mm512_loadu_ps(chunk.as_ptr());
+                        let (fast, exact) = (divide_by_constant(x, cv, yv), _mm512_div_ps(x, cv));
+                        let same = _mm512_cmpeq_epi32_mask(
+                            _mm512_castps_si512(fast),
+                            _mm512_castps_si512(exact),
+                        );
+                        (!same).count_ones()
+                    };
+                }
+            }
+        }
+        assert_eq!(mismatches, 0);
+        assert_eq!(reciprocal_rn(0.0), None);
+        assert_eq!(reciprocal_rn(f32::MIN_POSITIVE / 2.0), None);
     }
 
     #[test]
