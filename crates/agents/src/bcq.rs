@@ -392,7 +392,7 @@ impl Agent for Bcq {
         for critic in [&mut self.critic1, &mut self.critic2] {
             let q = critic.net.forward(&[&self.batch.state, &self.batch.action]);
             critic_loss += nn::loss::mse_grad(q, &self.target, &mut self.grad);
-            critic.net.backward(&self.grad);
+            critic.net.backward_params(&self.grad);
             critic.opt.step(&mut critic.net);
         }
 
@@ -475,8 +475,8 @@ impl Agent for Bcq {
         enc.forward_flops(b) + enc.backward_flops(b) + dec.forward_flops(b) + dec.backward_flops(b)
             // Target: decode n·b rows, ξ' and both Q' on them.
             + dec.forward_flops(n * b) + actor.forward_flops(n * b) + 2.0 * critic.forward_flops(n * b)
-            // Critic step: both critics forward and backward.
-            + 2.0 * (critic.forward_flops(b) + critic.backward_flops(b))
+            // Critic step: both critics forward and backward (no input gradients).
+            + 2.0 * (critic.forward_flops(b) + critic.backward_params_flops(b))
             // Actor step: decode, ξ forward and backward, Q1 forward and backward.
             + dec.forward_flops(b) + actor.forward_flops(b) + actor.backward_flops(b)
             + critic.forward_flops(b) + critic.backward_flops(b)

@@ -180,7 +180,7 @@ impl Agent for Ddpg {
         }
         let q = self.critic.net.forward(&[&b.state, &b.action]);
         let critic_loss = nn::loss::mse_grad(q, &self.target, &mut self.grad);
-        self.critic.net.backward(&self.grad);
+        self.critic.net.backward_params(&self.grad);
         self.critic.opt.step(&mut self.critic.net);
 
         // Actor: maximise Q(s, π(s)) (deterministic policy gradient).
@@ -220,7 +220,7 @@ impl Agent for Ddpg {
         actor.forward_flops(b)
             + critic.forward_flops(b)
             + critic.forward_flops(b)
-            + critic.backward_flops(b)
+            + critic.backward_params_flops(b)
             + actor.forward_flops(b)
             + actor.backward_flops(b)
             + critic.forward_flops(b)

@@ -221,7 +221,7 @@ impl Ensemble {
         );
         let q = critic.net.forward(&[&b.state, &b.action]);
         let loss = nn::loss::mse_grad(q, &self.target, &mut self.grad);
-        critic.net.backward(&self.grad);
+        critic.net.backward_params(&self.grad);
         critic.opt.step(&mut critic.net);
         loss
     }
@@ -311,7 +311,7 @@ impl Agent for Ensemble {
         let (b, n) = (self.config.batch_size, self.config.ensemble_size as f64);
         let (actor, critic) = (&self.actor.net, &self.critics[0].net);
         // Per member: π(s'), Q'_k(s', π(s')), Q_k forward and backward.
-        n * (actor.forward_flops(b) + 2.0 * critic.forward_flops(b) + critic.backward_flops(b))
+        n * (actor.forward_flops(b) + 2.0 * critic.forward_flops(b) + critic.backward_params_flops(b))
             // Policy step: π forward and backward, every Q_k forward and backward.
             + actor.forward_flops(b) + actor.backward_flops(b)
             + n * (critic.forward_flops(b) + critic.backward_flops(b))

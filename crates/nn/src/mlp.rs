@@ -381,6 +381,23 @@ impl<T: Float> Mlp<T> {
     /// # Panics
     /// If `dy` does not have the shape of the last output.
     pub fn backward(&mut self, dy: &Matrix<T>) -> &[Matrix<T>] {
+        self.backward_pass(dy, true);
+        &self.input_grads
+    }
+
+    /// [`Mlp::backward`] without the input gradients, for a network whose
+    /// inputs' gradients are not used where it is trained (a critic
+    /// regressing on its target): every parameter gradient, the same bits,
+    /// one product fewer per external input that requires a gradient. The
+    /// input gradients are left empty.
+    ///
+    /// # Panics
+    /// If `dy` does not have the shape of the last output.
+    pub fn backward_params(&mut self, dy: &Matrix<T>) {
+        self.backward_pass(dy, false);
+    }
+
+    fn backward_pass(&mut self, dy: &Matrix<T>, input_grads: bool) {
         let _flush = crate::denormal::FlushSubnormals::new();
         let last = self.layers.len() - 1;
         assert_eq!(
@@ -406,7 +423,7 @@ impl<T: Float> Mlp<T> {
             }
             let k = usize::from(l > 0);
             layer.backward_block_params(k, &self.layer_input_cache[l], g);
-            if ids.iter().any(|&i| self.input_requires_grad[i]) {
+            if input_grads && ids.iter().any(|&i| self.input_requires_grad[i]) {
                 layer.backward_block_input(k, g, &mut self.layer_input_grad);
                 scatter(
                     &self.layer_input_grad,
@@ -419,7 +436,6 @@ impl<T: Float> Mlp<T> {
                 ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0));
             }
         }
-        &self.input_grads
     }
 
     /// The input gradients of the last backward pass.
@@ -439,6 +455,15 @@ impl<T: Float> Mlp<T> {
     /// Floating-point operations in the matrix products of one backward pass
     /// over `rows` samples (weight gradients, plus input gradients where needed).
     pub fn backward_flops(&self, rows: usize) -> f64 {
+        self.backward_pass_flops(rows, true)
+    }
+
+    /// The same for [`Mlp::backward_params`] (no input gradients).
+    pub fn backward_params_flops(&self, rows: usize) -> f64 {
+        self.backward_pass_flops(rows, false)
+    }
+
+    fn backward_pass_flops(&self, rows: usize, input_grads: bool) -> f64 {
         let mut flops = self.forward_flops(rows);
         for (l, layer) in self.layers.iter().enumerate() {
             let per_input = 2.0 * rows as f64 * layer.out_features() as f64;
@@ -446,7 +471,7 @@ impl<T: Float> Mlp<T> {
                 flops += per_input * layer.blocks()[0] as f64;
             }
             let ids = &self.layer_inputs[l];
-            if ids.iter().any(|&i| self.input_requires_grad[i]) {
+            if input_grads && ids.iter().any(|&i| self.input_requires_grad[i]) {
                 flops +=
                     per_input * ids.iter().map(|&i| self.input_widths[i]).sum::<usize>() as f64;
             }
@@ -640,6 +665,35 @@ mod tests {
         for t in 0..a.num_tensors() {
             assert_eq!(a.tensor_mut(t).1, b.tensor_mut(t).1);
         }
+    }
+
+    #[test]
+    fn backward_params_gives_the_same_parameter_gradients_without_input_ones() {
+        // DDPG's critic in f32 (the kernels of training), the action at the
+        // second layer; both inputs require a gradient.
+        let arch = MlpBuilder::new()
+            .input(11)
+            .layer(40, Activation::Relu)
+            .input(3)
+            .layer(30, Activation::Relu)
+            .layer(1, Activation::Identity);
+        let mut g = rng(5);
+        let mut both: Mlp<f32> = arch.build(&mut g).unwrap();
+        let mut params = both.clone();
+        let mut f32_matrix = |cols| random_matrix(100, cols, &mut g).cast::<f32>();
+        let (s, a, dy) = (f32_matrix(11), f32_matrix(3), f32_matrix(1));
+        both.forward(&[&s, &a]);
+        let dx = both.backward(&dy);
+        assert_eq!((dx[0].shape(), dx[1].shape()), ((100, 11), (100, 3)));
+        params.forward(&[&s, &a]);
+        params.backward_params(&dy);
+        for t in 0..both.num_tensors() {
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(both.tensor_mut(t).1), bits(params.tensor_mut(t).1));
+        }
+        assert!(params.input_grads().iter().all(|g| g.rows() == 0));
+        let saved = both.backward_flops(100) - both.backward_params_flops(100);
+        assert_eq!(saved, 2.0 * 100.0 * (40.0 * 11.0 + 30.0 * 3.0));
     }
 
     #[test]
