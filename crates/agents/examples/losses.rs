@@ -1,3 +1,9 @@
+//! Prints, as hex bits, every loss of 40 training iterations and a batch of
+//! greedy actions of each agent at two sizes: a check that a change to the
+//! kernels or the agents keeps every number (diff the output of two builds).
+//!
+//! `cargo run --release --example losses -p agents > after.txt`
+
 use agents::Dims;
 fn main() {
     let mut out = String::new();
