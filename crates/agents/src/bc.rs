@@ -116,8 +116,7 @@ impl Agent for Bc {
         // MSE(π(s), a), averaged over batch and action dimensions.
         let pi = self.actor.net.forward(&[&self.batch.state]);
         let loss = nn::loss::mse_grad(pi, &self.batch.action, &mut self.grad);
-        self.actor.net.backward(&self.grad);
-        self.actor.opt.step(&mut self.actor.net);
+        self.actor.learn(&self.grad);
         self.iterations += 1;
         self.losses.clear();
         self.losses.push(("bc", loss));

@@ -380,10 +380,12 @@ impl Agent for Bcq {
         let max = self.dims.max_action as f32;
 
         // 1. VAE step, eq. 15–18.
-        let vae_loss = self
-            .vae
-            .train_loss(&self.batch.state, &self.batch.action, &mut self.rng);
-        self.vae_opt.step(&mut self.vae);
+        let vae_loss = self.vae.train_step(
+            &self.batch.state,
+            &self.batch.action,
+            &mut self.rng,
+            &mut self.vae_opt,
+        );
 
         // 2. Critic step, eq. 14: both critics regress on the same target.
         self.sample_actions();
@@ -392,8 +394,7 @@ impl Agent for Bcq {
         for critic in [&mut self.critic1, &mut self.critic2] {
             let q = critic.net.forward(&[&self.batch.state, &self.batch.action]);
             critic_loss += nn::loss::mse_grad(q, &self.target, &mut self.grad);
-            critic.net.backward_params(&self.grad);
-            critic.opt.step(&mut critic.net);
+            critic.learn(&self.grad);
         }
 
         // 3. Actor step, eq. 13: maximise Q1(s, a + ξ(s, a)), a ~ G_ω(s)
@@ -422,8 +423,7 @@ impl Agent for Bcq {
         {
             *g = d * m;
         }
-        self.actor.net.backward(&self.grad_xi);
-        self.actor.opt.step(&mut self.actor.net);
+        self.actor.learn(&self.grad_xi);
 
         // 4. Polyak updates of ξ', Q1', Q2'.
         let tau = self.config.tau;

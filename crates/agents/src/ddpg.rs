@@ -180,8 +180,7 @@ impl Agent for Ddpg {
         }
         let q = self.critic.net.forward(&[&b.state, &b.action]);
         let critic_loss = nn::loss::mse_grad(q, &self.target, &mut self.grad);
-        self.critic.net.backward_params(&self.grad);
-        self.critic.opt.step(&mut self.critic.net);
+        self.critic.learn(&self.grad);
 
         // Actor: maximise Q(s, π(s)) (deterministic policy gradient).
         let pi = self.actor.net.forward(&[&b.state]);
@@ -189,8 +188,7 @@ impl Agent for Ddpg {
         let q = self.critic.net.forward(&[&b.state, &self.policy_action]);
         let actor_loss = negative_mean_grad(q, &mut self.grad);
         let dq_da = &self.critic.net.backward(&self.grad)[1];
-        self.actor.net.backward(dq_da);
-        self.actor.opt.step(&mut self.actor.net);
+        self.actor.learn(dq_da);
 
         let tau = self.config.tau;
         self.actor.soft_update(tau);

@@ -261,8 +261,7 @@ impl Agent for Dqn {
         // eq. 20: squared error at the batch action's bin in every dimension.
         let q = self.q.net.forward(&[&self.batch.state]);
         let loss = dqn_loss_grad(q, &self.target, &self.bin, self.config.bins, &mut self.grad);
-        self.q.net.backward(&self.grad);
-        self.q.opt.step(&mut self.q.net);
+        self.q.learn(&self.grad);
         self.q.soft_update(self.config.tau);
 
         self.iterations += 1;

@@ -221,8 +221,7 @@ impl Ensemble {
         );
         let q = critic.net.forward(&[&b.state, &b.action]);
         let loss = nn::loss::mse_grad(q, &self.target, &mut self.grad);
-        critic.net.backward_params(&self.grad);
-        critic.opt.step(&mut critic.net);
+        critic.learn(&self.grad);
         loss
     }
 
@@ -248,8 +247,7 @@ impl Ensemble {
                     .for_each(|(a, &d)| *a += d);
             }
         }
-        self.actor.net.backward(&self.grad_a);
-        self.actor.opt.step(&mut self.actor.net);
+        self.actor.learn(&self.grad_a);
         loss
     }
 }

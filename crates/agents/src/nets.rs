@@ -55,6 +55,13 @@ impl Trained {
             .expect("a network trained with a target")
     }
 
+    /// Back-propagates `dy` (no input gradients) and takes an optimiser step,
+    /// each tensor updated as soon as its gradient is ready
+    /// ([`Mlp::backward_step`]).
+    pub fn learn(&mut self, dy: &Matrix<f32>) {
+        self.net.backward_step(dy, &mut self.opt);
+    }
+
     /// Polyak update of the target: θ' ← τθ + (1 − τ)θ'.
     pub fn soft_update(&mut self, tau: f64) {
         if let Some(target) = &mut self.target {

@@ -150,10 +150,12 @@ impl Agent for VaeBc {
     fn train(&mut self, sampler: &dyn Sampler) -> &Losses {
         sampler.sample(self.config.batch_size, &mut self.rng, &mut self.batch);
         // eq. 15–18: reconstruction MSE + 0.5 · mean KL.
-        let loss = self
-            .vae
-            .train_loss(&self.batch.state, &self.batch.action, &mut self.rng);
-        self.vae_opt.step(&mut self.vae);
+        let loss = self.vae.train_step(
+            &self.batch.state,
+            &self.batch.action,
+            &mut self.rng,
+            &mut self.vae_opt,
+        );
         self.iterations += 1;
         self.losses.clear();
         self.losses.extend([

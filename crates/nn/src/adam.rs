@@ -116,11 +116,21 @@ impl<T: Float> Adam<T> {
     /// If `net` does not have the layout this state was created for.
     pub fn step(&mut self, net: &mut impl Parameters<T>) {
         let _flush = crate::denormal::FlushSubnormals::new();
-        assert_eq!(
-            net.num_tensors(),
-            self.m.len(),
-            "optimiser built for another network"
-        );
+        let mut step = self.begin_step(net.num_tensors());
+        for i in 0..net.num_tensors() {
+            let (theta, grad) = net.tensor_mut(i);
+            step.update(i, theta, grad);
+        }
+    }
+
+    /// Starts one step whose tensors are then updated one by one with
+    /// [`AdamStep::update`], each as soon as its gradient is ready (while
+    /// it is still in cache): the same updates as [`Adam::step`].
+    ///
+    /// # Panics
+    /// If the state was created for a network with another tensor count.
+    pub(crate) fn begin_step(&mut self, tensors: usize) -> AdamStep<'_, T> {
+        assert_eq!(tensors, self.m.len(), "optimiser built for another network");
         self.step += 1;
         let c = &self.config;
         let t = self.step as f64;
@@ -145,21 +155,35 @@ impl<T: Float> Adam<T> {
             // one of the three divider operations per parameter.
             unit_bc2: bc2_sqrt == T::from_f64(1.0),
         };
-        for (i, (m, v)) in self.m.iter_mut().zip(&mut self.v).enumerate() {
-            let (theta, grad) = net.tensor_mut(i);
-            assert_eq!(theta.len(), m.len(), "optimiser built for another network");
-            assert!(
-                grad.len() == theta.len() && v.len() == theta.len(),
-                "optimiser built for another network"
-            );
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked just above.
-                unsafe { update_avx512(theta, grad, m, v, &k) };
-                continue;
-            }
-            update(theta, grad, m, v, &k);
+        AdamStep { adam: self, k }
+    }
+}
+
+/// One [`Adam`] step in progress (from [`Adam::begin_step`]).
+pub(crate) struct AdamStep<'a, T> {
+    adam: &'a mut Adam<T>,
+    k: Constants<T>,
+}
+
+impl<T: Float> AdamStep<'_, T> {
+    /// Updates tensor `i` of the network, `theta`, from its gradient.
+    ///
+    /// # Panics
+    /// If the tensor does not have the length the state was created for.
+    pub(crate) fn update(&mut self, i: usize, theta: &mut [T], grad: &[T]) {
+        let (m, v) = (&mut self.adam.m[i], &mut self.adam.v[i]);
+        assert_eq!(theta.len(), m.len(), "optimiser built for another network");
+        assert!(
+            grad.len() == theta.len() && v.len() == theta.len(),
+            "optimiser built for another network"
+        );
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked just above.
+            unsafe { update_avx512(theta, grad, m, v, &self.k) };
+            return;
         }
+        update(theta, grad, m, v, &self.k);
     }
 }
 

@@ -7,8 +7,9 @@ use std::any::Any;
 use std::cell::RefCell;
 use std::ops::Range;
 
+use crate::adam::AdamStep;
 use crate::matmul::PackedB;
-use crate::{Activation, Float, Linear, Matrix, Parameters};
+use crate::{Activation, Adam, Float, Linear, Matrix, Parameters};
 
 /// Why an [`MlpBuilder`] does not describe a network.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -381,7 +382,7 @@ impl<T: Float> Mlp<T> {
     /// # Panics
     /// If `dy` does not have the shape of the last output.
     pub fn backward(&mut self, dy: &Matrix<T>) -> &[Matrix<T>] {
-        self.backward_pass(dy, true);
+        self.backward_pass(dy, true, None);
         &self.input_grads
     }
 
@@ -394,10 +395,32 @@ impl<T: Float> Mlp<T> {
     /// # Panics
     /// If `dy` does not have the shape of the last output.
     pub fn backward_params(&mut self, dy: &Matrix<T>) {
-        self.backward_pass(dy, false);
+        self.backward_pass(dy, false, None);
     }
 
-    fn backward_pass(&mut self, dy: &Matrix<T>, input_grads: bool) {
+    /// [`Mlp::backward_params`] and a step of `opt` on every parameter,
+    /// each tensor updated as soon as its gradient is complete, while the
+    /// gradient is still in cache: the same bits as `backward_params`
+    /// followed by [`Adam::step`](crate::Adam::step) (every gradient of a
+    /// layer is computed from its weights before they are updated).
+    ///
+    /// # Panics
+    /// If `dy` does not have the shape of the last output, or `opt` was
+    /// created for another network.
+    pub fn backward_step(&mut self, dy: &Matrix<T>, opt: &mut Adam<T>) {
+        let mut step = opt.begin_step(self.num_tensors());
+        self.backward_pass(dy, false, Some((&mut step, 0)));
+    }
+
+    /// The backward pass; with `adam`, the step in progress and the index
+    /// of this network's first tensor in the optimiser's (a VAE's two
+    /// networks share one optimiser).
+    pub(crate) fn backward_pass(
+        &mut self,
+        dy: &Matrix<T>,
+        input_grads: bool,
+        mut adam: Option<(&mut AdamStep<'_, T>, usize)>,
+    ) {
         let _flush = crate::denormal::FlushSubnormals::new();
         let last = self.layers.len() - 1;
         assert_eq!(
@@ -413,27 +436,33 @@ impl<T: Float> Mlp<T> {
             // the same pass.
             let src = (l == last).then_some(dy);
             layer.backward_activation_and_bias(self.activations[l], &self.outputs[l], src, g);
+            // Input gradients first: they need the weights before the step.
             if l > 0 {
-                layer.backward_block_params(0, &self.outputs[l - 1], g);
                 layer.backward_block_input(0, g, &mut below[l - 1]);
+                layer.backward_block_params(0, &self.outputs[l - 1], g);
             }
             let ids = &self.layer_inputs[l];
-            if ids.is_empty() {
-                continue;
+            if !ids.is_empty() {
+                let k = usize::from(l > 0);
+                if input_grads && ids.iter().any(|&i| self.input_requires_grad[i]) {
+                    layer.backward_block_input(k, g, &mut self.layer_input_grad);
+                    scatter(
+                        &self.layer_input_grad,
+                        ids,
+                        &self.input_widths,
+                        &self.input_requires_grad,
+                        &mut self.input_grads,
+                    );
+                } else {
+                    ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0));
+                }
+                layer.backward_block_params(k, &self.layer_input_cache[l], g);
             }
-            let k = usize::from(l > 0);
-            layer.backward_block_params(k, &self.layer_input_cache[l], g);
-            if input_grads && ids.iter().any(|&i| self.input_requires_grad[i]) {
-                layer.backward_block_input(k, g, &mut self.layer_input_grad);
-                scatter(
-                    &self.layer_input_grad,
-                    ids,
-                    &self.input_widths,
-                    &self.input_requires_grad,
-                    &mut self.input_grads,
-                );
-            } else {
-                ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0));
+            if let Some((step, first)) = adam.as_mut() {
+                for t in 0..2 {
+                    let (theta, grad) = layer.tensor_mut(t);
+                    step.update(*first + 2 * l + t, theta, grad);
+                }
             }
         }
     }
@@ -665,6 +694,37 @@ mod tests {
         for t in 0..a.num_tensors() {
             assert_eq!(a.tensor_mut(t).1, b.tensor_mut(t).1);
         }
+    }
+
+    #[test]
+    fn backward_step_is_backward_params_then_an_adam_step() {
+        // Weight decay on, several steps (the moments matter), the action
+        // at the second layer (an external input block below the top).
+        let arch = MlpBuilder::new()
+            .input(11)
+            .layer(40, Activation::Relu)
+            .input(3)
+            .layer(30, Activation::Relu)
+            .layer(2, Activation::Identity);
+        let mut g = rng(8);
+        let mut fused: Mlp<f32> = arch.build(&mut g).unwrap();
+        let mut apart = fused.clone();
+        let config = crate::AdamConfig::with_lr(1e-2).weight_decay(1e-3);
+        let (mut opt_fused, mut opt_apart) = (Adam::new(&fused, config), Adam::new(&apart, config));
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for _ in 0..5 {
+            let mut f32_matrix = |cols| random_matrix(64, cols, &mut g).cast::<f32>();
+            let (s, a, dy) = (f32_matrix(11), f32_matrix(3), f32_matrix(2));
+            fused.forward(&[&s, &a]);
+            fused.backward_step(&dy, &mut opt_fused);
+            apart.forward(&[&s, &a]);
+            apart.backward_params(&dy);
+            opt_apart.step(&mut apart);
+            for t in 0..fused.num_tensors() {
+                assert_eq!(bits(fused.tensor(t)), bits(apart.tensor(t)));
+            }
+        }
+        assert_eq!(opt_fused, opt_apart);
     }
 
     #[test]

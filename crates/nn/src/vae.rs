@@ -6,7 +6,7 @@ use rand_distr::StandardNormal;
 
 use crate::loss::{gaussian_kl, mse_grad};
 use crate::mlp::ArchitectureError;
-use crate::{Activation, Float, Matrix, Mlp, MlpBuilder, Parameters};
+use crate::{Activation, Adam, Float, Matrix, Mlp, MlpBuilder, Parameters};
 
 /// Lower clamp of the encoder's log σ.
 pub const LOG_SIGMA_MIN: f64 = -4.0;
@@ -167,6 +167,36 @@ impl<T: Float> Vae<T> {
         a: &Matrix<T>,
         noise: &Matrix<T>,
     ) -> VaeLoss {
+        self.train_with_noise(s, a, noise, None)
+    }
+
+    /// [`Vae::train_loss`] and a step of `opt` (created for this VAE), each
+    /// tensor updated as soon as its gradient is complete: the same bits as
+    /// `train_loss` followed by [`Adam::step`](crate::Adam::step).
+    pub fn train_step<R: Rng + ?Sized>(
+        &mut self,
+        s: &Matrix<T>,
+        a: &Matrix<T>,
+        rng: &mut R,
+        opt: &mut Adam<T>,
+    ) -> VaeLoss {
+        let mut noise = std::mem::take(&mut self.noise);
+        fill_normal(&mut noise, s.rows(), self.latent_dim, rng);
+        let loss = self.train_with_noise(s, a, &noise, Some(opt));
+        self.noise = noise;
+        loss
+    }
+
+    fn train_with_noise(
+        &mut self,
+        s: &Matrix<T>,
+        a: &Matrix<T>,
+        noise: &Matrix<T>,
+        opt: Option<&mut Adam<T>>,
+    ) -> VaeLoss {
+        let tensors = self.num_tensors();
+        let encoder_tensors = self.encoder.num_tensors();
+        let mut step = opt.map(|o| o.begin_step(tensors));
         let (rows, j) = (s.rows(), self.latent_dim);
         assert_eq!(noise.shape(), (rows, j), "noise has the wrong shape");
         let (lo, hi) = (T::from_f64(LOG_SIGMA_MIN), T::from_f64(LOG_SIGMA_MAX));
@@ -200,7 +230,12 @@ impl<T: Float> Vae<T> {
             &mut self.grad_mu,
             &mut self.grad_log_sigma,
         );
-        let grad_z = &self.decoder.backward(&self.grad_recon)[1];
+        self.decoder.backward_pass(
+            &self.grad_recon,
+            true,
+            step.as_mut().map(|st| (st, encoder_tensors)),
+        );
+        let grad_z = &self.decoder.input_grads()[1];
         let half = T::from_f64(0.5);
         self.grad_encoder.resize(rows, 2 * j);
         let raw_out = self.encoder.output();
@@ -219,7 +254,8 @@ impl<T: Float> Vae<T> {
                 };
             }
         }
-        self.encoder.backward(&self.grad_encoder);
+        self.encoder
+            .backward_pass(&self.grad_encoder, true, step.as_mut().map(|st| (st, 0)));
         VaeLoss {
             total: recon + 0.5 * kl,
             recon,
@@ -306,6 +342,34 @@ impl<T: Float> Parameters<T> for Vae<T> {
 mod tests {
     use super::*;
     use crate::testutil::{assert_grad_close, random_matrix, rng};
+
+    #[test]
+    fn train_step_is_train_loss_then_an_adam_step() {
+        let mut g = rng(4);
+        let mut fused = Vae::<f32>::new(&VaeConfig::paper(5, 2, 1.0), &mut g).unwrap();
+        let mut apart = fused.clone();
+        let config = crate::AdamConfig::with_lr(1e-3).weight_decay(1e-2);
+        let (mut opt_fused, mut opt_apart) = (Adam::new(&fused, config), Adam::new(&apart, config));
+        let (mut rng_fused, mut rng_apart) = (rng(9), rng(9));
+        for _ in 0..3 {
+            let s = random_matrix(50, 5, &mut g).cast::<f32>();
+            let a = random_matrix(50, 2, &mut g).cast::<f32>();
+            let lf = fused.train_step(&s, &a, &mut rng_fused, &mut opt_fused);
+            let la = apart.train_loss(&s, &a, &mut rng_apart);
+            opt_apart.step(&mut apart);
+            assert_eq!(lf, la);
+            for t in 0..fused.num_tensors() {
+                let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(fused.tensor(t)),
+                    bits(apart.tensor(t)),
+                    "{}",
+                    fused.tensor_name(t)
+                );
+            }
+        }
+        assert_eq!(opt_fused, opt_apart);
+    }
 
     fn small() -> VaeConfig {
         VaeConfig {
