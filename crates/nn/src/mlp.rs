@@ -696,18 +696,23 @@ mod tests {
         }
     }
 
-    #[test]
-    fn backward_step_is_backward_params_then_an_adam_step() {
-        // Weight decay on, several steps (the moments matter), the action
-        // at the second layer (an external input block below the top).
-        let arch = MlpBuilder::new()
+    /// DDPG's critic shape, narrow: the state (11) in, the action (3)
+    /// entering at the second layer, `out` outputs.
+    fn small_ddpg_critic(out: usize) -> MlpBuilder {
+        MlpBuilder::new()
             .input(11)
             .layer(40, Activation::Relu)
             .input(3)
             .layer(30, Activation::Relu)
-            .layer(2, Activation::Identity);
+            .layer(out, Activation::Identity)
+    }
+
+    #[test]
+    fn backward_step_is_backward_params_then_an_adam_step() {
+        // Weight decay on, several steps (the moments matter), the action
+        // at the second layer (an external input block below the top).
         let mut g = rng(8);
-        let mut fused: Mlp<f32> = arch.build(&mut g).unwrap();
+        let mut fused: Mlp<f32> = small_ddpg_critic(2).build(&mut g).unwrap();
         let mut apart = fused.clone();
         let config = crate::AdamConfig::with_lr(1e-2).weight_decay(1e-3);
         let (mut opt_fused, mut opt_apart) = (Adam::new(&fused, config), Adam::new(&apart, config));
@@ -729,16 +734,9 @@ mod tests {
 
     #[test]
     fn backward_params_gives_the_same_parameter_gradients_without_input_ones() {
-        // DDPG's critic in f32 (the kernels of training), the action at the
-        // second layer; both inputs require a gradient.
-        let arch = MlpBuilder::new()
-            .input(11)
-            .layer(40, Activation::Relu)
-            .input(3)
-            .layer(30, Activation::Relu)
-            .layer(1, Activation::Identity);
+        // In f32 (the kernels of training); both inputs require a gradient.
         let mut g = rng(5);
-        let mut both: Mlp<f32> = arch.build(&mut g).unwrap();
+        let mut both: Mlp<f32> = small_ddpg_critic(1).build(&mut g).unwrap();
         let mut params = both.clone();
         let mut f32_matrix = |cols| random_matrix(100, cols, &mut g).cast::<f32>();
         let (s, a, dy) = (f32_matrix(11), f32_matrix(3), f32_matrix(1));
