@@ -24,7 +24,8 @@ pub enum BenchCommand {
     /// (17, 6) sizes, single-threaded, with GFLOP/s against the single-core
     /// sgemm peak, measured in alternation with each row's iterations.
     Agent {
-        /// Seconds of timing per agent and size.
+        /// Seconds of training timed per agent and size (about as many
+        /// again go to the peak's products in between).
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
         /// Only these agents (comma-separated); all by default.
@@ -35,7 +36,8 @@ pub enum BenchCommand {
     /// inference), next to this machine's single-core sgemm peak measured in
     /// alternation with each case.
     Nn {
-        /// Seconds of timing per case.
+        /// Seconds of each case timed (about as many again go to the peak's
+        /// products in between).
         #[arg(long, default_value_t = 1.5)]
         seconds: f64,
         /// State dimension of the networks (11 is Hopper, 17 HalfCheetah).
