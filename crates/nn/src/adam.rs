@@ -1,6 +1,8 @@
 //! Adam with the exact update of `torch.optim.Adam` (L2 `weight_decay` added
 //! to the gradient, not AdamW).
 
+use std::any::TypeId;
+
 use crate::{Float, Parameters};
 
 /// Hyperparameters of [`Adam`]; the defaults are PyTorch's.
@@ -154,6 +156,10 @@ impl<T: Float> Adam<T> {
             // one, and `x / 1` is `x` exactly: the division is skipped,
             // one of the three divider operations per parameter.
             unit_bc2: bc2_sqrt == T::from_f64(1.0),
+            bc2_reciprocal: (TypeId::of::<T>() == TypeId::of::<f32>()
+                && bc2_sqrt != T::from_f64(1.0))
+            .then(|| reciprocal_rn(bc2_sqrt.to_f64() as f32))
+            .flatten(),
         };
         AdamStep { adam: self, k }
     }
@@ -199,6 +205,10 @@ struct Constants<T> {
     decay: bool,
     /// `bc2_sqrt` is exactly one.
     unit_bc2: bool,
+    /// `RN(1/bc2_sqrt)` for the divider-free division of the `f32` AVX-512
+    /// update ([`reciprocal_rn`]), found once per step; `None` when
+    /// `bc2_sqrt` is one, `T` is not `f32`, or the reciprocal is not normal.
+    bc2_reciprocal: Option<f32>,
 }
 
 /// The update of one tensor, element by element (the same IEEE operations in
@@ -270,13 +280,9 @@ unsafe fn update_avx512<T: Float>(
     v: &mut [T],
     k: &Constants<T>,
 ) {
-    let is_f32 = std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>();
-    let reciprocal = (is_f32 && !k.unit_bc2)
-        .then(|| reciprocal_rn(k.bc2_sqrt.to_f64() as f32))
-        .flatten();
-    match reciprocal {
-        // SAFETY: `T` is `f32` (`is_f32`), so the slices and constants are
-        // `f32`'s; AVX-512F as the caller promised.
+    match k.bc2_reciprocal {
+        // SAFETY: a reciprocal is only found when `T` is `f32`, so the
+        // slices and constants are `f32`'s; AVX-512F as the caller promised.
         Some(y) => unsafe {
             update_f32_avx512(
                 &mut *(std::ptr::from_mut(theta) as *mut [f32]),
@@ -411,6 +417,7 @@ mod tests {
                 wd: 1e-2,
                 decay,
                 unit_bc2: bc2_sqrt == 1.0,
+                bc2_reciprocal: (bc2_sqrt != 1.0).then(|| reciprocal_rn(bc2_sqrt)).flatten(),
             };
             let (mut t1, mut m1, mut v1) = (theta.clone(), m.clone(), v.clone());
             let (mut t2, mut m2, mut v2) = (theta.clone(), m.clone(), v.clone());
@@ -515,6 +522,7 @@ mod tests {
             wd: 0.0,
             decay: false,
             unit_bc2: false,
+            bc2_reciprocal: None,
         };
         let (mut t1, mut m1, mut v1) = start();
         update(&mut t1, &grad, &mut m1, &mut v1, &k);

@@ -102,7 +102,7 @@ impl fmt::Display for BenchReport {
 }
 
 /// The median of `xs` (the upper one of an even count).
-pub fn median(mut xs: Vec<f64>) -> f64 {
+fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     xs[xs.len() / 2]
 }

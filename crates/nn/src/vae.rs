@@ -149,11 +149,7 @@ impl<T: Float> Vae<T> {
         a: &Matrix<T>,
         rng: &mut R,
     ) -> VaeLoss {
-        let mut noise = std::mem::take(&mut self.noise);
-        fill_normal(&mut noise, s.rows(), self.latent_dim, rng);
-        let loss = self.train_loss_with_noise(s, a, &noise);
-        self.noise = noise;
-        loss
+        self.train_with_fresh_noise(s, a, rng, None)
     }
 
     /// [`Vae::train_loss`] with the reparameterisation noise ε given
@@ -180,9 +176,20 @@ impl<T: Float> Vae<T> {
         rng: &mut R,
         opt: &mut Adam<T>,
     ) -> VaeLoss {
+        self.train_with_fresh_noise(s, a, rng, Some(opt))
+    }
+
+    /// Draws ε ~ N(0, I) from `rng` into the reused buffer, then trains.
+    fn train_with_fresh_noise<R: Rng + ?Sized>(
+        &mut self,
+        s: &Matrix<T>,
+        a: &Matrix<T>,
+        rng: &mut R,
+        opt: Option<&mut Adam<T>>,
+    ) -> VaeLoss {
         let mut noise = std::mem::take(&mut self.noise);
         fill_normal(&mut noise, s.rows(), self.latent_dim, rng);
-        let loss = self.train_with_noise(s, a, &noise, Some(opt));
+        let loss = self.train_with_noise(s, a, &noise, opt);
         self.noise = noise;
         loss
     }
