@@ -1,6 +1,8 @@
 //! The affine layer `y = b + Σ_k x_k · W_kᵀ`, whose input may arrive as
 //! several blocks (`[s, a]`) that are never concatenated in memory.
 
+use std::ops::Range;
+
 use rand::{Rng, RngExt};
 
 use crate::matmul::{Epilogue, PackedB, View, ViewMut, matmul, matmul_fused, matmul_packed};
@@ -313,11 +315,35 @@ impl<T: Float> Linear<T> {
 
     /// Input gradient of block `k`: `dx = dy · W_k`.
     pub(crate) fn backward_block_input(&self, k: usize, dy: &Matrix<T>, dx: &mut Matrix<T>) {
-        let width = self.blocks[k];
+        self.backward_block_input_columns(k, 0..self.blocks[k], dy, dx);
+    }
+
+    /// The columns `cols` of [`Linear::backward_block_input`] alone
+    /// (`dx = dy · W_k[:, cols]`, resized to `rows × cols.len()`): each
+    /// element the same sum, without computing the other columns.
+    pub(crate) fn backward_block_input_columns(
+        &self,
+        k: usize,
+        cols: Range<usize>,
+        dy: &Matrix<T>,
+        dx: &mut Matrix<T>,
+    ) {
+        assert!(
+            cols.end <= self.blocks[k],
+            "columns outside input block {k}"
+        );
+        let width = cols.len();
         let (m, n) = (dy.rows(), self.out_features);
         dx.resize(m, width);
         let dyv = View::new(dy.as_slice(), 0, m, n, n, 1);
-        let w = View::new(&self.weight, self.offsets[k], n, width, self.in_features, 1);
+        let w = View::new(
+            &self.weight,
+            self.offsets[k] + cols.start,
+            n,
+            width,
+            self.in_features,
+            1,
+        );
         matmul(
             ViewMut::new(dx.as_mut_slice(), 0, m, width, width, 1),
             dyv,

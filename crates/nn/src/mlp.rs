@@ -444,17 +444,34 @@ impl<T: Float> Mlp<T> {
             let ids = &self.layer_inputs[l];
             if !ids.is_empty() {
                 let k = usize::from(l > 0);
-                if input_grads && ids.iter().any(|&i| self.input_requires_grad[i]) {
-                    layer.backward_block_input(k, g, &mut self.layer_input_grad);
-                    scatter(
-                        &self.layer_input_grad,
-                        ids,
-                        &self.input_widths,
-                        &self.input_requires_grad,
-                        &mut self.input_grads,
-                    );
-                } else {
-                    ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0));
+                // Only the columns from the first input that needs a
+                // gradient to the last (the decoder's `[s, z]`: z's alone).
+                let needed = |i: &usize| input_grads && self.input_requires_grad[*i];
+                let columns = |i: usize| {
+                    let start: usize = ids[..i].iter().map(|&j| self.input_widths[j]).sum();
+                    start..start + self.input_widths[ids[i]]
+                };
+                match (ids.iter().position(needed), ids.iter().rposition(needed)) {
+                    (Some(a), Some(b)) if a == b => {
+                        // One input: its gradient straight into place.
+                        ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0));
+                        let dx = &mut self.input_grads[ids[a]];
+                        layer.backward_block_input_columns(k, columns(a), g, dx);
+                    }
+                    (Some(a), Some(b)) => {
+                        let span = columns(a).start..columns(b).end;
+                        let dx = &mut self.layer_input_grad;
+                        layer.backward_block_input_columns(k, span.clone(), g, dx);
+                        scatter(
+                            &self.layer_input_grad,
+                            ids,
+                            span.start,
+                            &self.input_widths,
+                            &self.input_requires_grad,
+                            &mut self.input_grads,
+                        );
+                    }
+                    _ => ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0)),
                 }
                 layer.backward_block_params(k, &self.layer_input_cache[l], g);
             }
@@ -500,9 +517,12 @@ impl<T: Float> Mlp<T> {
                 flops += per_input * layer.blocks()[0] as f64;
             }
             let ids = &self.layer_inputs[l];
-            if input_grads && ids.iter().any(|&i| self.input_requires_grad[i]) {
-                flops +=
-                    per_input * ids.iter().map(|&i| self.input_widths[i]).sum::<usize>() as f64;
+            // The columns from the first input that needs a gradient to the last.
+            let needed = |i: &usize| input_grads && self.input_requires_grad[*i];
+            if let (Some(a), Some(b)) = (ids.iter().position(needed), ids.iter().rposition(needed))
+            {
+                let span: usize = ids[a..=b].iter().map(|&i| self.input_widths[i]).sum();
+                flops += per_input * span as f64;
             }
         }
         flops
@@ -524,11 +544,13 @@ fn gather<T: Float>(inputs: &[&Matrix<T>], ids: &[usize], rows: Range<usize>, ds
     }
 }
 
-/// Splits the side-by-side gradient `src` into the gradients of the inputs
-/// `ids` that need one (the others are left empty).
+/// Splits the side-by-side gradient `src` (the block's columns from
+/// `start` on) into the gradients of the inputs `ids` that need one (the
+/// others are left empty).
 fn scatter<T: Float>(
     src: &Matrix<T>,
     ids: &[usize],
+    start: usize,
     widths: &[usize],
     needed: &[bool],
     grads: &mut [Matrix<T>],
@@ -539,8 +561,10 @@ fn scatter<T: Float>(
         if needed[i] {
             let g = &mut grads[i];
             g.resize(src.rows(), width);
+            let from = off - start;
             for r in 0..src.rows() {
-                g.row_mut(r).copy_from_slice(&src.row(r)[off..off + width]);
+                g.row_mut(r)
+                    .copy_from_slice(&src.row(r)[from..from + width]);
             }
         } else {
             grads[i].resize(0, 0);
@@ -730,6 +754,50 @@ mod tests {
             }
         }
         assert_eq!(opt_fused, opt_apart);
+    }
+
+    #[test]
+    fn only_the_inputs_that_need_a_gradient_get_one_and_it_is_the_same() {
+        // The decoder's `[s, z]` (only z needs a gradient) and three inputs
+        // with a gap, against the same network where every input needs one.
+        let trunk = |b: MlpBuilder| b.layer(40, Activation::Relu).layer(2, Activation::Identity);
+        let mut g = rng(6);
+        for needs in [[false, true, false], [true, false, true]] {
+            let widths = [5, 3, 4];
+            let some = widths
+                .iter()
+                .zip(needs)
+                .fold(MlpBuilder::new(), |b, (&w, n)| {
+                    if n { b.input(w) } else { b.input_no_grad(w) }
+                });
+            let all = widths.iter().fold(MlpBuilder::new(), |b, &w| b.input(w));
+            let mut some: Mlp<f32> = trunk(some).build(&mut rng(7)).unwrap();
+            let mut all: Mlp<f32> = trunk(all).build(&mut rng(7)).unwrap();
+            let xs: Vec<Matrix<f32>> = widths
+                .iter()
+                .map(|&w| random_matrix(30, w, &mut g).cast())
+                .collect();
+            let refs: Vec<&Matrix<f32>> = xs.iter().collect();
+            let dy = random_matrix(30, 2, &mut g).cast::<f32>();
+            some.forward(&refs);
+            all.forward(&refs);
+            let (dx_some, dx_all) = (some.backward(&dy).to_vec(), all.backward(&dy));
+            for i in 0..3 {
+                if needs[i] {
+                    assert_eq!(dx_some[i], dx_all[i], "input {i}");
+                } else {
+                    assert_eq!(dx_some[i].rows(), 0, "input {i}");
+                }
+            }
+            let columns = |n: [bool; 3]| {
+                let (a, b) = (n.iter().position(|&x| x), n.iter().rposition(|&x| x));
+                widths[a.unwrap()..=b.unwrap()].iter().sum::<usize>() as f64
+            };
+            assert_eq!(
+                all.backward_flops(30) - some.backward_flops(30),
+                2.0 * 30.0 * 40.0 * (12.0 - columns(needs))
+            );
+        }
     }
 
     #[test]
