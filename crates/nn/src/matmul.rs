@@ -21,6 +21,7 @@
 //! AVX-512F this module has its own kernels (below), measured against `gemm`
 //! in the same process (`cargo test -p nn --release perf -- --ignored
 //! --nocapture`): a 12 × 32 broadcast micro-kernel with BLIS-style packing
+//! of `B` (`A` is read in place when its rows or columns are contiguous)
 //! into thread-local buffers that are reused (no allocation per call once a
 //! shape has been seen), a visiting order that follows `B`'s memory layout
 //! with the next block prefetched into L2 while the current one is used
@@ -281,7 +282,7 @@ pub(crate) fn matmul_packed<T: Float>(
         };
         if m > 0
             && c.cs == 1
-            && a_packed_whole(m, k, &ra)
+            && a_whole_in_l2(m, k, &ra)
             && choose(m, k, n, &ra, &rb, c.rs, c.cs) == Kernel::Bcast
         {
             // `T` is `f32`: only then is `packed.shape` set.
@@ -580,9 +581,10 @@ fn choose(m: usize, _k: usize, n: usize, a: &Raw, b: &Raw, crs: usize, ccs: usiz
     }
 }
 
-/// Whether the broadcast kernel packs all of `A` (`m × k`) at once: it is
-/// small enough to stay in L2 and its columns are not contiguous.
-fn a_packed_whole(m: usize, k: usize, a: &Raw) -> bool {
+/// Whether the broadcast kernel takes all of `A` (`m × k`) as one block
+/// (packed at once if it is packed at all): it is small enough to stay in
+/// L2 and its columns are not contiguous.
+fn a_whole_in_l2(m: usize, k: usize, a: &Raw) -> bool {
     !(a.rs == 1 && m > 1) && m * k <= 1 << 17
 }
 
@@ -595,9 +597,7 @@ pub(crate) fn balanced(len: usize, parts: usize) -> impl Iterator<Item = (usize,
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{
-        KC, MR, NC, NC_T, NR, Raw, SCRATCH, a_packed_whole, balanced, lines, packed_panel,
-    };
+    use super::{KC, MR, NC, NC_T, NR, Raw, SCRATCH, a_whole_in_l2, balanced, lines, packed_panel};
     use std::arch::x86_64::*;
 
     /// `prefetchw`: fetch the cache line of `p` into L1 in the exclusive
@@ -623,16 +623,17 @@ mod avx512 {
     }
 
     /// `c[0..rows, 0..nr] (+)= Σ_p a[p] ⊗ b[p]` over `kc` steps: `rows`
-    /// (= `M`) scalars of `A` at `a + p * lda + r`, `NV` vectors of `B` at
-    /// `b + p * ldb`, `C` rows at `c + r * ldc`, `mask` the valid lanes of
-    /// each column vector.
+    /// (= `M`) scalars of `A` at `a + p * lda + r` (packed, or columns
+    /// contiguous), or with `AR` at `a + r * lda + p` (rows contiguous, read
+    /// in place); `NV` vectors of `B` at `b + p * ldb`, `C` rows at
+    /// `c + r * ldc`, `mask` the valid lanes of each column vector.
     ///
     /// # Safety
     /// AVX-512F; every address above must be readable (`B` only in its
     /// masked lanes) and the `C` tile writable.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn bcast_kernel<const M: usize, const NV: usize>(
+    pub(super) unsafe fn bcast_kernel<const M: usize, const NV: usize, const AR: bool>(
         kc: usize,
         a: *const f32,
         lda: usize,
@@ -681,16 +682,21 @@ mod avx512 {
             };
             // Two steps per trip of the loop: the kernel alone runs ~10 %
             // faster in L1 than with one (measured). Each accumulator still
-            // sees `p = 0, 1, 2, …` in order, so the sums are the same.
-            let (mut ap, mut bp) = (a, b);
-            for _ in 0..kc / 2 {
-                step(&mut acc, ap, bp);
-                step(&mut acc, ap.add(lda), bp.add(ldb));
-                ap = ap.add(2 * lda);
-                bp = bp.add(2 * ldb);
-            }
-            if kc % 2 == 1 {
-                step(&mut acc, ap, bp);
+            // sees `p = 0, 1, 2, …` in order, so the sums are the same, and
+            // they do not depend on where `A` is read from.
+            if AR {
+                steps_on_rows_in_place::<M, NV>(&mut acc, kc, a, lda, b, ldb);
+            } else {
+                let (mut ap, mut bp) = (a, b);
+                for _ in 0..kc / 2 {
+                    step(&mut acc, ap, bp);
+                    step(&mut acc, ap.add(lda), bp.add(ldb));
+                    ap = ap.add(2 * lda);
+                    bp = bp.add(2 * ldb);
+                }
+                if kc % 2 == 1 {
+                    step(&mut acc, ap, bp);
+                }
             }
             if let Some(f) = fused {
                 // The separate pass's operations: `x + bias`, then
@@ -715,6 +721,110 @@ mod avx512 {
         }
     }
 
+    /// The `kc` steps of [`bcast_kernel`] with `A`'s rows read in place
+    /// (`A[r, p]` at `a + r * lda + p`), two steps per trip as there. Rows
+    /// `3j + t` are addressed as `base[j] + t · lda` (`t` = 0, 1, 2, a scale
+    /// of the addressing mode), and each scalar is broadcast straight from
+    /// memory by inline assembly: written with intrinsics, the compiler
+    /// hoisted the twelve broadcasts into registers it does not have
+    /// (spilling accumulators) and rebuilt the addresses every step, which
+    /// ran slower than packing `A` first.
+    ///
+    /// # Safety
+    /// AVX-512F; as [`bcast_kernel`].
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn steps_on_rows_in_place<const M: usize, const NV: usize>(
+        acc: &mut [[__m512; NV]; M],
+        kc: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+    ) {
+        // `vbroadcastss` from `[base]`, or from `[base + stride · scale]`,
+        // plus a displacement; it only reads the addressed float (not
+        // `pure`, so the compiler keeps the broadcasts where they are).
+        macro_rules! broadcast {
+            ($base:expr, $d:literal) => {{
+                let r: __m512;
+                // SAFETY: the address is inside `A` (caller).
+                unsafe {
+                    std::arch::asm!(
+                        concat!("vbroadcastss {r}, dword ptr [{b}", $d, "]"),
+                        r = out(zmm_reg) r,
+                        b = in(reg) $base,
+                        options(nostack, readonly, preserves_flags)
+                    )
+                };
+                r
+            }};
+            ($base:expr, $stride:expr, $scale:literal, $d:literal) => {{
+                let r: __m512;
+                // SAFETY: as above.
+                unsafe {
+                    std::arch::asm!(
+                        concat!("vbroadcastss {r}, dword ptr [{b}+{l}*", $scale, $d, "]"),
+                        r = out(zmm_reg) r,
+                        b = in(reg) $base,
+                        l = in(reg) $stride,
+                        options(nostack, readonly, preserves_flags)
+                    )
+                };
+                r
+            }};
+        }
+        let stride = lda * 4;
+        // One step: `B[p, :]` at `bp`, `A[:, p]` at `base[..] + d` bytes.
+        macro_rules! step {
+            ($base:expr, $bp:expr, $d:literal) => {{
+                // SAFETY: `NV` vectors of `B` at `bp` (caller).
+                let bv: [__m512; NV] =
+                    std::array::from_fn(|v| unsafe { _mm512_loadu_ps($bp.add(16 * v)) });
+                macro_rules! row {
+                    ($r:literal, $av:expr) => {
+                        if $r < M {
+                            let av = $av;
+                            for (x, &y) in acc[$r].iter_mut().zip(&bv) {
+                                *x = _mm512_fmadd_ps(av, y, *x);
+                            }
+                        }
+                    };
+                }
+                row!(0, broadcast!($base[0], $d));
+                row!(1, broadcast!($base[0], stride, "1", $d));
+                row!(2, broadcast!($base[0], stride, "2", $d));
+                row!(3, broadcast!($base[1], $d));
+                row!(4, broadcast!($base[1], stride, "1", $d));
+                row!(5, broadcast!($base[1], stride, "2", $d));
+                row!(6, broadcast!($base[2], $d));
+                row!(7, broadcast!($base[2], stride, "1", $d));
+                row!(8, broadcast!($base[2], stride, "2", $d));
+                row!(9, broadcast!($base[3], $d));
+                row!(10, broadcast!($base[3], stride, "1", $d));
+                row!(11, broadcast!($base[3], stride, "2", $d));
+            }};
+        }
+        const { assert!(M <= 12, "rows 0..12 are spelled out above") };
+        // Rows past `M` are never read: their bases are never dereferenced.
+        let mut base: [*const f32; 4] = std::array::from_fn(|j| a.wrapping_add(3 * j * lda));
+        let mut bp = b;
+        for _ in 0..kc / 2 {
+            // SAFETY: step `p + 1` of `B` is inside it (caller).
+            let next = unsafe { bp.add(ldb) };
+            step!(base, bp, "");
+            step!(base, next, "+4");
+            for x in &mut base {
+                *x = x.wrapping_add(2);
+            }
+            // SAFETY: as above.
+            bp = unsafe { bp.add(2 * ldb) };
+        }
+        if kc % 2 == 1 {
+            step!(base, bp, "");
+        }
+    }
+
     /// A fused epilogue as the kernels take it: the bias of the tile's
     /// first column, and whether ReLU follows.
     #[derive(Clone, Copy)]
@@ -734,6 +844,7 @@ mod avx512 {
         nr: usize,
         kc: usize,
         a: *const f32,
+        a_rows: bool,
         lda: usize,
         b: *const f32,
         ldb: usize,
@@ -745,15 +856,23 @@ mod avx512 {
         let mask = [lanes(nr), lanes(nr.saturating_sub(16)), 0, 0, 0, 0, 0, 0];
         macro_rules! go {
             ($($m:literal)*) => {
-                match (rows, nr > 16) {
+                match (rows, nr > 16, a_rows) {
                     $(
                         // SAFETY: `rows == $m` and the caller's contract.
-                        ($m, true) => unsafe {
-                            bcast_kernel::<$m, 2>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
+                        ($m, true, false) => unsafe {
+                            bcast_kernel::<$m, 2, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                         // SAFETY: as above.
-                        ($m, false) => unsafe {
-                            bcast_kernel::<$m, 1>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
+                        ($m, false, false) => unsafe {
+                            bcast_kernel::<$m, 1, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
+                        },
+                        // SAFETY: as above.
+                        ($m, true, true) => unsafe {
+                            bcast_kernel::<$m, 2, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
+                        },
+                        // SAFETY: as above.
+                        ($m, false, true) => unsafe {
+                            bcast_kernel::<$m, 1, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                     )*
                     _ => unreachable!("row block of {rows}"),
@@ -764,37 +883,19 @@ mod avx512 {
     }
 
     /// Packs rows `i0 .. i0 + rows` and depths `p0 .. p0 + kc` of `a` as
-    /// `dst[p * rows + r] = a[i0 + r, p0 + p]`.
+    /// `dst[p * rows + r] = a[i0 + r, p0 + p]`: only for an `A` whose rows
+    /// and columns are both strided (one with contiguous rows or columns is
+    /// read in place).
     ///
     /// # Safety
-    /// AVX-512F; the source elements readable, `dst` writable for
-    /// `kc * rows` floats.
-    #[target_feature(enable = "avx512f")]
+    /// The source elements readable, `dst` writable for `kc * rows` floats.
     unsafe fn pack_a(a: Raw, i0: usize, rows: usize, p0: usize, kc: usize, dst: *mut f32) {
         // SAFETY (whole body): addresses as promised by the caller.
         unsafe {
             let src = a.ptr.add(i0 * a.rs + p0 * a.cs);
-            if a.cs == 1 {
-                // Rows contiguous in `p`: transpose 16 × 16 blocks.
-                let mut p = 0;
-                while p < kc {
-                    let w = (kc - p).min(16);
-                    let mut t = [_mm512_setzero_ps(); 16];
-                    for (r, x) in t.iter_mut().enumerate().take(rows) {
-                        *x = _mm512_maskz_loadu_ps(lanes(w), src.add(r * a.rs + p));
-                    }
-                    let t = transpose16(t);
-                    let rmask = lanes(rows);
-                    for (q, &x) in t.iter().enumerate().take(w) {
-                        _mm512_mask_storeu_ps(dst.add((p + q) * rows), rmask, x);
-                    }
-                    p += w;
-                }
-            } else {
-                for p in 0..kc {
-                    for r in 0..rows {
-                        *dst.add(p * rows + r) = *src.add(r * a.rs + p * a.cs);
-                    }
+            for p in 0..kc {
+                for r in 0..rows {
+                    *dst.add(p * rows + r) = *src.add(r * a.rs + p * a.cs);
                 }
             }
         }
@@ -961,12 +1062,13 @@ mod avx512 {
     }
 
     /// `c (+)= a · b` with `c` row-major (`c[i * ldc + j]`, any `a`, `b`
-    /// strides), then `fused` on the last pass, BLIS-style: `A` is packed
-    /// once (or read in place when its columns are contiguous); `k` runs in
-    /// passes of ≤ `KC` and `n` in chunks, each (pass, chunk) block of `B`
-    /// packed into 32-column panels. When `A` was packed whole (it is small
-    /// and stays in L2), each panel is packed just before use into one
-    /// L1-resident buffer and every row block of `A` streams past it; else,
+    /// strides), then `fused` on the last pass, BLIS-style: `A` is read in
+    /// place when its rows or its columns are contiguous (else packed);
+    /// `k` runs in passes of ≤ `KC` and `n` in chunks, each (pass, chunk)
+    /// block of `B` packed into 32-column panels. When `A` is small and
+    /// stays in L2 whole (and its columns are not contiguous), each panel
+    /// is packed just before use into one L1-resident buffer and every row
+    /// block of `A` streams past it; else,
     /// the block's panels stay in L2 and for every row block of ≤ `MR` rows
     /// (sized evenly) the `A` block stays in L1 while the micro-kernel
     /// streams the panels past it (all passes of one row block in a row
@@ -997,28 +1099,35 @@ mod avx512 {
             let kpasses = k.div_ceil(KC);
             let kmax = k.div_ceil(kpasses);
             let a_direct = a.rs == 1 && m > 1;
+            // Rows of `A` contiguous: the kernel broadcasts from them in place.
+            let a_rows = !a_direct && a.cs == 1;
+            let a_at = |i: usize, p0: usize| {
+                // SAFETY: in bounds of `a` (caller).
+                unsafe { a.ptr.add(i * a.rs + p0) }
+            };
             // Chunks outer only while the whole of `A` stays in L2.
             let nt = b.rs == 1 && b.cs != 1 && k > 1 && (a_direct || m * k <= 1 << 17);
             let ncmax = if nt { NC_T } else { NC };
             let nchunks = n.div_ceil(ncmax);
             let chunk = n.div_ceil(nchunks).next_multiple_of(NR);
             let blocks = m.div_ceil(MR);
-            // A small `A` is packed once; a large one block by block.
-            let pack_once = a_packed_whole(m, k, &a);
+            // A small `A` stays in L2 whole (packed once if it must be); a
+            // large strided one is packed block by block.
+            let a_whole = a_whole_in_l2(m, k, &a);
             debug_assert!(
-                prepacked.is_null() || pack_once,
-                "B prepacked but A not packed whole"
+                prepacked.is_null() || a_whole,
+                "B prepacked but A not whole in L2"
             );
             // A large `A` against a `B` whose every pass fits in L2 at once
             // (1000 × 400 × 300): `B` is packed whole and each row block
             // runs all its passes, so its stripe of `C` is reloaded from L1
             // between passes instead of from L3 (`C` is 1.2 MB).
             let rows_outer =
-                !a_direct && !pack_once && kpasses > 1 && nchunks == 1 && k * chunk <= 1 << 18;
+                !a_direct && !a_whole && kpasses > 1 && nchunks == 1 && k * chunk <= 1 << 18;
             let pb = lines(&mut s.b, if rows_outer { k } else { kmax } * chunk);
-            let pa = if a_direct {
+            let pa = if a_direct || a_rows {
                 std::ptr::null_mut()
-            } else if pack_once {
+            } else if a_whole {
                 let pa = lines(&mut s.a, m * k);
                 for (p0, kc) in balanced(k, kpasses) {
                     for (i, rows) in balanced(m, blocks) {
@@ -1043,12 +1152,12 @@ mod avx512 {
                         relu: f.relu,
                     })
                 };
-                if pack_once {
-                    // Panel outer, rows inner: the panel stays in L1 and the
-                    // packed `A` (in L2) streams past it, which moves 12
-                    // floats per step from L2 instead of 32: 2–6 % faster at
-                    // the 100-row shapes (measured), a few % slower when `A` is
-                    // read in place (so not then).
+                if a_whole {
+                    // Panel outer, rows inner: the panel stays in L1 and `A`
+                    // (in L2) streams past it, which moves 12 floats per step
+                    // from L2 instead of 32: 2–6 % faster at the 100-row
+                    // shapes (measured, `A` packed), a few % slower when `A`'s
+                    // columns are contiguous (so not then).
                     for jj in (0..nc).step_by(NR) {
                         let nr = (nc - jj).min(NR);
                         let pb = if prepacked.is_null() {
@@ -1063,16 +1172,23 @@ mod avx512 {
                         };
                         for (i, rows) in balanced(m, blocks) {
                             pf.step();
+                            let (ap, lda) = if a_rows {
+                                (a_at(i, p0), a.rs)
+                            } else {
+                                // SAFETY: in bounds of the packed scratch.
+                                (unsafe { pa.add(p0 * m + i * kc).cast_const() }, rows)
+                            };
                             // SAFETY: the tile is inside `c`, the `A` block
-                            // inside the packed scratch, the panel holds
-                            // `kc × 32` floats.
+                            // inside `a` or the packed scratch, the panel
+                            // holds `kc × 32` floats.
                             unsafe {
                                 bcast_tile(
                                     rows,
                                     nr,
                                     kc,
-                                    pa.add(p0 * m + i * kc),
-                                    rows,
+                                    ap,
+                                    a_rows,
+                                    lda,
                                     pb,
                                     NR,
                                     c.add(i * ldc + j0 + jj),
@@ -1093,7 +1209,9 @@ mod avx512 {
                     let (ap, lda) = if a_direct {
                         // SAFETY: in bounds of `a`.
                         (unsafe { a.ptr.add(i + p0 * a.cs) }, a.cs)
-                    } else if pack_once {
+                    } else if a_rows {
+                        (a_at(i, p0), a.rs)
+                    } else if a_whole {
                         // SAFETY: in bounds of the packed scratch.
                         (unsafe { pa.add(p0 * m + i * kc).cast_const() }, rows)
                     } else {
@@ -1111,6 +1229,7 @@ mod avx512 {
                                 (nc - jj).min(NR),
                                 kc,
                                 ap,
+                                a_rows,
                                 lda,
                                 pb.add(q * kc * NR),
                                 NR,
@@ -1144,8 +1263,13 @@ mod avx512 {
                 }
                 for (i, rows) in balanced(m, blocks) {
                     for (p0, kc) in balanced(k, kpasses) {
-                        // SAFETY: in bounds of `a` and of the scratch.
-                        unsafe { pack_a(a, i, rows, p0, kc, pa) };
+                        let (ap, lda) = if a_rows {
+                            (a_at(i, p0), a.rs)
+                        } else {
+                            // SAFETY: in bounds of `a` and of the scratch.
+                            unsafe { pack_a(a, i, rows, p0, kc, pa) };
+                            (pa.cast_const(), rows)
+                        };
                         let last = p0 + kc == k;
                         for (q, jj) in (0..n).step_by(NR).enumerate() {
                             let fused = fused.filter(|_| last).map(|f| Fused {
@@ -1160,8 +1284,9 @@ mod avx512 {
                                     rows,
                                     (n - jj).min(NR),
                                     kc,
-                                    pa,
-                                    rows,
+                                    ap,
+                                    a_rows,
+                                    lda,
                                     pb.add(p0 * chunk + q * kc * NR),
                                     NR,
                                     c.add(i * ldc + jj),
@@ -1666,6 +1791,66 @@ mod tests {
             fused_runs >= 32 || !have_avx512(),
             "fused {fused_runs} times"
         );
+    }
+
+    /// The broadcast kernel sums every output in the order `p = 0, 1, …`
+    /// with one FMA per term (the bits of a scalar `mul_add` chain), however
+    /// `A` is laid out: rows contiguous (broadcast in place), columns
+    /// contiguous (in place) or neither (packed); for every row-block size
+    /// 1 ..= 12, odd and even depths, one or several passes over `k`, and
+    /// overwriting or accumulating. So where `A` is read from never changes
+    /// a bit.
+    #[test]
+    fn broadcast_kernel_sums_in_order_whatever_the_layout_of_a() {
+        if !have_avx512() {
+            return;
+        }
+        let value =
+            |i: usize, salt: usize| ((i * 2_654_435_761 + salt) % 1999) as f32 / 997.0 - 1.0;
+        for m in 1..=12 {
+            for &k in &[1, 2, 7, 256, 513] {
+                let n = 40 + m;
+                let b: Vec<f32> = (0..k * n).map(|i| value(i, 7)).collect();
+                let base: Vec<f32> = (0..m * k).map(|i| value(i, 3)).collect();
+                let c0: Vec<f32> = (0..m * n).map(|i| value(i, 11)).collect();
+                // (rows, then columns, then neither contiguous): A(i, p) at i * rs + p * cs.
+                for (rs, cs) in [(k + 3, 1), (1, m + 2), (2 * k + 1, 2)] {
+                    let mut data = vec![f32::NAN; (m - 1) * rs + (k - 1) * cs + 1];
+                    for i in 0..m {
+                        for p in 0..k {
+                            data[i * rs + p * cs] = base[i * k + p];
+                        }
+                    }
+                    let a = View::new(&data, 0, m, k, rs, cs);
+                    for accumulate in [false, true] {
+                        let mut c = c0.clone();
+                        let ran = matmul_f32(
+                            &mut ViewMut::new(&mut c, 0, m, n, n, 1),
+                            &a,
+                            &View::new(&b, 0, k, n, n, 1),
+                            accumulate,
+                            Some(Kernel::Bcast),
+                            None,
+                        );
+                        assert!(ran.is_some());
+                        for i in 0..m {
+                            for j in 0..n {
+                                let mut want = if accumulate { c0[i * n + j] } else { 0.0 };
+                                for p in 0..k {
+                                    want = base[i * k + p].mul_add(b[p * n + j], want);
+                                }
+                                assert_eq!(
+                                    c[i * n + j].to_bits(),
+                                    want.to_bits(),
+                                    "m {m} k {k} (rs, cs) {:?} accumulate {accumulate} at ({i}, {j})",
+                                    (rs, cs)
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// The f32 path is deterministic: same inputs, bit-identical outputs,
