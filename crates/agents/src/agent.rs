@@ -62,6 +62,62 @@ pub trait Sampler {
     fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch);
 }
 
+/// Draws `n` indices uniform in `[0, len)` with replacement (as the
+/// authors' ReplayBuffer), in the order a row-by-row sampler draws them,
+/// and hands each to `copy(index, row, batch)`. The indices are drawn a
+/// chunk ahead and every row of the chunk is first asked for with
+/// `prefetch(index)`, so that the cache misses of a large buffer overlap
+/// instead of following one another; the numbers are the same.
+///
+/// # Panics
+/// If `len` is zero.
+pub fn sample_rows(
+    n: usize,
+    len: usize,
+    rng: &mut AgentRng,
+    batch: &mut MiniBatch,
+    prefetch: impl Fn(usize),
+    mut copy: impl FnMut(usize, usize, &mut MiniBatch),
+) {
+    assert!(len > 0, "cannot sample from an empty batch");
+    const CHUNK: usize = 64;
+    let mut indices = [0usize; CHUNK];
+    for start in (0..n).step_by(CHUNK) {
+        let chunk = &mut indices[..(n - start).min(CHUNK)];
+        for i in chunk.iter_mut() {
+            *i = rng.random_range(0..len);
+            prefetch(*i);
+        }
+        for (row, &i) in (start..).zip(chunk.iter()) {
+            copy(i, row, batch);
+        }
+    }
+}
+
+/// Asks the CPU to start loading every cache line of `data` into its
+/// caches: a hint only (no value changes, and nothing can fault).
+pub fn prefetch<T>(data: &[T]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let (start, bytes) = (data.as_ptr().cast::<i8>(), std::mem::size_of_val(data));
+        let mut offset = 0;
+        while offset < bytes {
+            // SAFETY: `prefetch` reads nothing visibly and never faults; the
+            // address is inside `data`. SSE is part of x86-64.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(offset)) };
+            offset += 64;
+        }
+        if bytes > 0 {
+            // The last line, when `data` does not start on a line boundary.
+            // SAFETY: as above.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(bytes - 1)) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
+}
+
 /// Transitions held in memory, row-major: the simplest [`Sampler`].
 #[derive(Clone, Debug, Default)]
 pub struct Transitions {
@@ -140,13 +196,22 @@ impl Sampler for Transitions {
     }
 
     fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch) {
-        assert!(!self.is_empty(), "cannot sample from an empty batch");
-        let len = self.len();
         batch.resize(n, self.state_dim, self.action_dim);
-        for row in 0..n {
-            // As the authors' ReplayBuffer: indices uniform in [0, size), with replacement.
-            self.copy_into(rng.random_range(0..len), row, batch);
-        }
+        let (sd, ad) = (self.state_dim, self.action_dim);
+        sample_rows(
+            n,
+            self.len(),
+            rng,
+            batch,
+            |i| {
+                prefetch(&self.state[i * sd..(i + 1) * sd]);
+                prefetch(&self.action[i * ad..(i + 1) * ad]);
+                prefetch(&self.next_state[i * sd..(i + 1) * sd]);
+                prefetch(&self.reward[i..=i]);
+                prefetch(&self.not_done[i..=i]);
+            },
+            |i, row, batch| self.copy_into(i, row, batch),
+        );
     }
 }
 
@@ -398,6 +463,39 @@ pub(crate) fn repeat_rows(x: &Matrix<f32>, n: usize, out: &mut Matrix<f32>) {
     for i in 0..x.rows() {
         for k in 0..n {
             out.row_mut(i * n + k).copy_from_slice(x.row(i));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Sampling draws its indices a chunk ahead (to prefetch the rows), in
+    /// the order of one draw per row: the rows are those a row-by-row
+    /// sampler picks, across chunk boundaries, and the generator ends in
+    /// the same place.
+    #[test]
+    fn sampled_rows_are_those_of_one_draw_per_row() {
+        let mut t = Transitions::new(2, 1);
+        for i in 0..1000 {
+            let x = i as f32;
+            t.push(&[x, -x], &[x / 1000.0], x, &[x + 1.0, 0.0], i % 7 != 0);
+        }
+        for n in [1, 63, 64, 65, 150] {
+            let (mut rng, mut want_rng) = (AgentRng::seed_from_u64(5), AgentRng::seed_from_u64(5));
+            let mut batch = MiniBatch::default();
+            t.sample(n, &mut rng, &mut batch);
+            for row in 0..n {
+                let i = want_rng.random_range(0..1000usize);
+                let x = i as f32;
+                assert_eq!(batch.state.row(row), &[x, -x]);
+                assert_eq!(batch.action.row(row), &[x / 1000.0]);
+                assert_eq!(batch.reward.row(row), &[x]);
+                assert_eq!(batch.next_state.row(row), &[x + 1.0, 0.0]);
+                assert_eq!(batch.not_done.row(row), &[f32::from(i % 7 != 0)]);
+            }
+            assert_eq!(rng.random::<u64>(), want_rng.random::<u64>());
         }
     }
 }

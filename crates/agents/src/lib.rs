@@ -22,7 +22,7 @@ mod vae_bc;
 
 pub use agent::{
     Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, Transitions, decode_rng,
-    encode_rng,
+    encode_rng, prefetch, sample_rows,
 };
 pub use bc::{Bc, BcConfig};
 pub use bcq::{Bcq, BcqConfig};

@@ -3,7 +3,6 @@
 //! Monte Carlo rollouts, so they stay on disk).
 
 use agents::{AgentRng, MiniBatch, Sampler};
-use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 /// Dimensions of a buffer's rows.
@@ -207,10 +206,20 @@ impl ReplayBuffer {
     fn sample_first(&self, len: usize, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch) {
         assert!(len > 0, "cannot sample from an empty buffer");
         batch.resize(n, self.obs_dim, self.action_dim);
-        for row in 0..n {
-            // As the authors' ReplayBuffer: indices uniform in [0, size), with replacement.
-            self.copy_into(rng.random_range(0..len), row, batch);
-        }
+        agents::sample_rows(
+            n,
+            len,
+            rng,
+            batch,
+            |i| {
+                agents::prefetch(self.obs(i));
+                agents::prefetch(self.action(i));
+                agents::prefetch(self.next_obs(i));
+                agents::prefetch(&self.reward[i..=i]);
+                agents::prefetch(&self.not_done[i..=i]);
+            },
+            |i, row, batch| self.copy_into(i, row, batch),
+        );
     }
 }
 
