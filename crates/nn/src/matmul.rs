@@ -1101,10 +1101,6 @@ mod avx512 {
             let a_direct = a.rs == 1 && m > 1;
             // Rows of `A` contiguous: the kernel broadcasts from them in place.
             let a_rows = !a_direct && a.cs == 1;
-            let a_at = |i: usize, p0: usize| {
-                // SAFETY: in bounds of `a` (caller).
-                unsafe { a.ptr.add(i * a.rs + p0) }
-            };
             // Chunks outer only while the whole of `A` stays in L2.
             let nt = b.rs == 1 && b.cs != 1 && k > 1 && (a_direct || m * k <= 1 << 17);
             let ncmax = if nt { NC_T } else { NC };
@@ -1140,6 +1136,24 @@ mod avx512 {
             } else {
                 lines(&mut s.a, MR * kmax)
             };
+            // The kernel's view of `A`'s row block `i .. i + rows`, depths
+            // `p0 .. p0 + kc`: its start and stride, read in place, from the
+            // whole packed `A`, or packed now into the block scratch.
+            let a_block = |i: usize, rows: usize, p0: usize, kc: usize| -> (*const f32, usize) {
+                // SAFETY: in bounds of `a` (caller) and of the scratch.
+                unsafe {
+                    if a_direct {
+                        (a.ptr.add(i + p0 * a.cs), a.cs)
+                    } else if a_rows {
+                        (a.ptr.add(i * a.rs + p0), a.rs)
+                    } else if a_whole {
+                        (pa.add(p0 * m + i * kc).cast_const(), rows)
+                    } else {
+                        pack_a(a, i, rows, p0, kc, pa);
+                        (pa.cast_const(), rows)
+                    }
+                }
+            };
             let panels = |nc: usize| nc.div_ceil(NR);
             // One (pass, chunk) block.
             let block = |p0: usize, kc: usize, j0: usize, nc: usize, pf: &mut Prefetch| {
@@ -1172,12 +1186,7 @@ mod avx512 {
                         };
                         for (i, rows) in balanced(m, blocks) {
                             pf.step();
-                            let (ap, lda) = if a_rows {
-                                (a_at(i, p0), a.rs)
-                            } else {
-                                // SAFETY: in bounds of the packed scratch.
-                                (unsafe { pa.add(p0 * m + i * kc).cast_const() }, rows)
-                            };
+                            let (ap, lda) = a_block(i, rows, p0, kc);
                             // SAFETY: the tile is inside `c`, the `A` block
                             // inside `a` or the packed scratch, the panel
                             // holds `kc × 32` floats.
@@ -1206,19 +1215,7 @@ mod avx512 {
                     unsafe { pack_b(b, p0, kc, j0 + jj, (nc - jj).min(NR), pb.add(q * kc * NR)) };
                 }
                 for (i, rows) in balanced(m, blocks) {
-                    let (ap, lda) = if a_direct {
-                        // SAFETY: in bounds of `a`.
-                        (unsafe { a.ptr.add(i + p0 * a.cs) }, a.cs)
-                    } else if a_rows {
-                        (a_at(i, p0), a.rs)
-                    } else if a_whole {
-                        // SAFETY: in bounds of the packed scratch.
-                        (unsafe { pa.add(p0 * m + i * kc).cast_const() }, rows)
-                    } else {
-                        // SAFETY: in bounds of `a` and of the scratch.
-                        unsafe { pack_a(a, i, rows, p0, kc, pa) };
-                        (pa.cast_const(), rows)
-                    };
+                    let (ap, lda) = a_block(i, rows, p0, kc);
                     for (q, jj) in (0..nc).step_by(NR).enumerate() {
                         pf.step();
                         // SAFETY: the tile is inside `c`; the packed panel
@@ -1263,13 +1260,7 @@ mod avx512 {
                 }
                 for (i, rows) in balanced(m, blocks) {
                     for (p0, kc) in balanced(k, kpasses) {
-                        let (ap, lda) = if a_rows {
-                            (a_at(i, p0), a.rs)
-                        } else {
-                            // SAFETY: in bounds of `a` and of the scratch.
-                            unsafe { pack_a(a, i, rows, p0, kc, pa) };
-                            (pa.cast_const(), rows)
-                        };
+                        let (ap, lda) = a_block(i, rows, p0, kc);
                         let last = p0 + kc == k;
                         for (q, jj) in (0..n).step_by(NR).enumerate() {
                             let fused = fused.filter(|_| last).map(|f| Fused {
