@@ -23,10 +23,20 @@ impl Activation {
         match self {
             Activation::Identity => {}
             Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(T::ZERO)),
-            Activation::Tanh => x.iter_mut().for_each(|v| *v = v.tanh()),
-            Activation::ScaledTanh(scale) => {
-                let s = T::from_f64(scale);
-                x.iter_mut().for_each(|v| *v = s * v.tanh());
+            Activation::Tanh | Activation::ScaledTanh(_) => {
+                let scale = match self {
+                    Activation::ScaledTanh(scale) => Some(T::from_f64(scale)),
+                    _ => None,
+                };
+                if let Some(x) = as_f32(x) {
+                    // The vector `tanh`, with the scalar function's bits.
+                    crate::tanh::tanh_in_place(x, scale.map(|s| s.to_f64() as f32));
+                    return;
+                }
+                match scale {
+                    None => x.iter_mut().for_each(|v| *v = v.tanh()),
+                    Some(s) => x.iter_mut().for_each(|v| *v = s * v.tanh()),
+                }
             }
         }
     }
@@ -71,6 +81,14 @@ impl Activation {
             _ => true,
         }
     }
+}
+
+/// `x` as `f32`s, if that is what `T` is.
+fn as_f32<T: Float>(x: &mut [T]) -> Option<&mut [f32]> {
+    (std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>()).then(|| {
+        // SAFETY: `T` is `f32` (checked just above).
+        unsafe { std::slice::from_raw_parts_mut(x.as_mut_ptr().cast::<f32>(), x.len()) }
+    })
 }
 
 #[cfg(test)]

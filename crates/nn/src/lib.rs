@@ -58,6 +58,7 @@ mod matmul;
 mod matrix;
 mod mlp;
 mod params;
+mod tanh;
 #[cfg(test)]
 mod testutil;
 mod vae;
