@@ -37,9 +37,9 @@ pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) {
 }
 
 /// Whether the CPU has AVX-512F and [`avx512::tanh16`] gives the C library's
-/// bits on a spread of 2¹⁶ + 16 inputs (every 65 537th bit pattern, which
-/// crosses every branch of `tanhf` and `expm1f`, and the branch edges);
-/// checked once per process.
+/// bits on a spread of about 2¹⁷ inputs (every 65 537th bit pattern, which
+/// crosses every branch of `tanhf` and `expm1f`, the branch edges and their
+/// neighbours, each with both signs); checked once per process (~2 ms).
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn replica_agrees() -> bool {
     static AGREES: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
