@@ -150,10 +150,19 @@ impl<T: Float> Linear<T> {
     /// Adds the bias to every row of `y` and applies `activation`, row by
     /// row while the row is in cache.
     pub(crate) fn add_bias_and_activate(&self, y: &mut Matrix<T>, activation: Activation) {
+        let whole = matches!(activation, Activation::Tanh | Activation::ScaledTanh(_));
         for r in 0..y.rows() {
             let row = y.row_mut(r);
             row.iter_mut().zip(&self.bias).for_each(|(v, &b)| *v += b);
-            activation.forward(row);
+            if !whole {
+                activation.forward(row);
+            }
+        }
+        if whole {
+            // A tanh head is narrow (the action's width): the vector `tanh`
+            // runs over all its rows at once, sixteen values per step,
+            // instead of once per row of a few values.
+            activation.forward(y.as_mut_slice());
         }
     }
 
