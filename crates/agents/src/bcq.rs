@@ -412,7 +412,7 @@ impl Agent for Bcq {
             .net
             .forward(&[&self.batch.state, &self.perturbed]);
         let actor_loss = negative_mean_grad(q, &mut self.grad);
-        let dq_da = &self.critic1.net.backward(&self.grad)[1];
+        let dq_da = &self.critic1.net.backward_inputs(&self.grad)[1];
         self.grad_xi.resize(dq_da.rows(), dq_da.cols());
         for ((g, &d), &m) in self
             .grad_xi
@@ -477,9 +477,10 @@ impl Agent for Bcq {
             + dec.forward_flops(n * b) + actor.forward_flops(n * b) + 2.0 * critic.forward_flops(n * b)
             // Critic step: both critics forward and backward (no input gradients).
             + 2.0 * (critic.forward_flops(b) + critic.backward_params_flops(b))
-            // Actor step: decode, ξ forward and backward, Q1 forward and backward.
+            // Actor step: decode, ξ forward and backward, Q1 forward and
+            // backward to its input (∂Q/∂a; Q1's own gradients are not needed).
             + dec.forward_flops(b) + actor.forward_flops(b) + actor.backward_flops(b)
-            + critic.forward_flops(b) + critic.backward_flops(b)
+            + critic.forward_flops(b) + critic.backward_inputs_flops(b)
     }
 
     fn checkpoint(&self) -> Checkpoint {

@@ -187,7 +187,7 @@ impl Agent for Ddpg {
         self.policy_action.copy_from(pi);
         let q = self.critic.net.forward(&[&b.state, &self.policy_action]);
         let actor_loss = negative_mean_grad(q, &mut self.grad);
-        let dq_da = &self.critic.net.backward(&self.grad)[1];
+        let dq_da = &self.critic.net.backward_inputs(&self.grad)[1];
         self.actor.learn(dq_da);
 
         let tau = self.config.tau;
@@ -214,7 +214,7 @@ impl Agent for Ddpg {
         let b = self.config.batch_size;
         let (actor, critic) = (&self.actor.net, &self.critic.net);
         // Target: π' and Q' forward; critic forward and backward; actor step:
-        // π forward and backward, Q forward and backward.
+        // π forward and backward, Q forward and backward to its input.
         actor.forward_flops(b)
             + critic.forward_flops(b)
             + critic.forward_flops(b)
@@ -222,7 +222,7 @@ impl Agent for Ddpg {
             + actor.forward_flops(b)
             + actor.backward_flops(b)
             + critic.forward_flops(b)
-            + critic.backward_flops(b)
+            + critic.backward_inputs_flops(b)
     }
 
     fn checkpoint(&self) -> Checkpoint {

@@ -236,7 +236,7 @@ impl Ensemble {
         let loss = ensemble_std_grad(&self.q, &mut self.q_grad);
         // ∂σ/∂a = Σ_k ∂σ/∂q_k · ∂Q_k/∂a, through each member's own last forward.
         for (k, (critic, g)) in self.critics.iter_mut().zip(&self.q_grad).enumerate() {
-            let dq_da = &critic.net.backward(g)[1];
+            let dq_da = &critic.net.backward_inputs(g)[1];
             if k == 0 {
                 self.grad_a.copy_from(dq_da);
             } else {
@@ -310,9 +310,10 @@ impl Agent for Ensemble {
         let (actor, critic) = (&self.actor.net, &self.critics[0].net);
         // Per member: π(s'), Q'_k(s', π(s')), Q_k forward and backward.
         n * (actor.forward_flops(b) + 2.0 * critic.forward_flops(b) + critic.backward_params_flops(b))
-            // Policy step: π forward and backward, every Q_k forward and backward.
+            // Policy step: π forward and backward, every Q_k forward and
+            // backward to its input.
             + actor.forward_flops(b) + actor.backward_flops(b)
-            + n * (critic.forward_flops(b) + critic.backward_flops(b))
+            + n * (critic.forward_flops(b) + critic.backward_inputs_flops(b))
     }
 
     fn checkpoint(&self) -> Checkpoint {

@@ -386,6 +386,20 @@ impl<T: Float> Mlp<T> {
         &self.input_grads
     }
 
+    /// [`Mlp::backward`] without the parameter gradients, for a network
+    /// that is differentiated but not trained here (the critic in an actor
+    /// step, whose `∂Q/∂a` alone is used): the same input gradients, one
+    /// product fewer per layer. The parameter gradients are not computed
+    /// (those of an earlier backward pass are left, bias gradients
+    /// excepted).
+    ///
+    /// # Panics
+    /// If `dy` does not have the shape of the last output.
+    pub fn backward_inputs(&mut self, dy: &Matrix<T>) -> &[Matrix<T>] {
+        self.backward_pass_with(dy, true, false, None);
+        &self.input_grads
+    }
+
     /// [`Mlp::backward`] without the input gradients, for a network whose
     /// inputs' gradients are not used where it is trained (a critic
     /// regressing on its target): every parameter gradient, the same bits,
@@ -419,8 +433,21 @@ impl<T: Float> Mlp<T> {
         &mut self,
         dy: &Matrix<T>,
         input_grads: bool,
+        adam: Option<(&mut AdamStep<'_, T>, usize)>,
+    ) {
+        self.backward_pass_with(dy, input_grads, true, adam);
+    }
+
+    /// [`Mlp::backward_pass`], the weight gradients only if `params` (no
+    /// optimiser step without them).
+    fn backward_pass_with(
+        &mut self,
+        dy: &Matrix<T>,
+        input_grads: bool,
+        params: bool,
         mut adam: Option<(&mut AdamStep<'_, T>, usize)>,
     ) {
+        assert!(params || adam.is_none(), "a step needs the gradients");
         let _flush = crate::denormal::FlushSubnormals::new();
         let last = self.layers.len() - 1;
         assert_eq!(
@@ -439,7 +466,9 @@ impl<T: Float> Mlp<T> {
             // Input gradients first: they need the weights before the step.
             if l > 0 {
                 layer.backward_block_input(0, g, &mut below[l - 1]);
-                layer.backward_block_params(0, &self.outputs[l - 1], g);
+                if params {
+                    layer.backward_block_params(0, &self.outputs[l - 1], g);
+                }
             }
             let ids = &self.layer_inputs[l];
             if !ids.is_empty() {
@@ -473,7 +502,9 @@ impl<T: Float> Mlp<T> {
                     }
                     _ => ids.iter().for_each(|&i| self.input_grads[i].resize(0, 0)),
                 }
-                layer.backward_block_params(k, &self.layer_input_cache[l], g);
+                if params {
+                    layer.backward_block_params(k, &self.layer_input_cache[l], g);
+                }
             }
             if let Some((step, first)) = adam.as_mut() {
                 for t in 0..2 {
@@ -502,6 +533,12 @@ impl<T: Float> Mlp<T> {
     /// over `rows` samples (weight gradients, plus input gradients where needed).
     pub fn backward_flops(&self, rows: usize) -> f64 {
         self.backward_pass_flops(rows, true)
+    }
+
+    /// The same for [`Mlp::backward_inputs`] (no weight gradients).
+    pub fn backward_inputs_flops(&self, rows: usize) -> f64 {
+        // Each weight gradient costs what its layer's forward product does.
+        self.backward_pass_flops(rows, true) - self.forward_flops(rows)
     }
 
     /// The same for [`Mlp::backward_params`] (no input gradients).
@@ -820,6 +857,36 @@ mod tests {
         assert!(params.input_grads().iter().all(|g| g.rows() == 0));
         let saved = both.backward_flops(100) - both.backward_params_flops(100);
         assert_eq!(saved, 2.0 * 100.0 * (40.0 * 11.0 + 30.0 * 3.0));
+    }
+
+    #[test]
+    fn backward_inputs_gives_the_same_input_gradients_without_weight_ones() {
+        let mut g = rng(6);
+        let mut both: Mlp<f32> = small_ddpg_critic(1).build(&mut g).unwrap();
+        let mut inputs = both.clone();
+        let mut f32_matrix = |cols| random_matrix(100, cols, &mut g).cast::<f32>();
+        let (s, a, dy) = (f32_matrix(11), f32_matrix(3), f32_matrix(1));
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        both.forward(&[&s, &a]);
+        let want: Vec<Vec<u32>> = both
+            .backward(&dy)
+            .iter()
+            .map(|m| bits(m.as_slice()))
+            .collect();
+        inputs.forward(&[&s, &a]);
+        let got: Vec<Vec<u32>> = inputs
+            .backward_inputs(&dy)
+            .iter()
+            .map(|m| bits(m.as_slice()))
+            .collect();
+        assert_eq!(got, want);
+        // No weight gradient was computed: they are still the zeros of a
+        // network never differentiated.
+        for l in 0..inputs.layers().len() {
+            assert!(inputs.layers()[l].grad_weight().iter().all(|&w| w == 0.0));
+        }
+        let saved = both.backward_flops(100) - both.backward_inputs_flops(100);
+        assert_eq!(saved, both.forward_flops(100));
     }
 
     #[test]
