@@ -24,9 +24,8 @@
 //! of `B` (`A` is read in place when its rows or columns are contiguous)
 //! into thread-local buffers that are reused (no allocation per call once a
 //! shape has been seen), a visiting order that follows `B`'s memory layout
-//! (`W` is bigger than L2 and is streamed from L3 on every pass), the next
-//! panel of a `B` packed beforehand prefetched from within the kernel's
-//! loop while the current one is used, and a
+//! with the next block prefetched into L2 while the current one is used
+//! (`W` is bigger than L2 and is streamed from L3 on every pass), and a
 //! dot-product kernel for outputs narrower than a vector (the 3- and
 //! 1-wide heads, ~2.5× `gemm`). A layer's bias and ReLU can ride on the
 //! product's last store ([`matmul_fused`]) instead of a second pass over the
@@ -402,7 +401,8 @@ const KC: usize = 256;
 /// Columns of `B` packed at once (`KC × NC` floats, 768 KiB, stay in L2).
 const NC: usize = 768;
 /// The same when `B`'s columns are contiguous (`B = Wᵀ`): a chunk is then
-/// `NC_T` whole rows of `W`.
+/// `NC_T` whole rows of `W`, and the next chunk is prefetched into L2 while
+/// this one is used, so both must fit.
 const NC_T: usize = 256;
 /// Rows of the broadcast micro-kernel (12 × 32 accumulators = 24 zmm).
 const MR: usize = 12;
@@ -644,7 +644,6 @@ mod avx512 {
         mask: [__mmask16; 8],
         load_c: bool,
         fused: Option<Fused>,
-        ahead: &mut Ahead,
     ) {
         let mut acc = [[_mm512_setzero_ps(); NV]; M];
         // SAFETY (whole body): addresses as promised by the caller.
@@ -686,12 +685,11 @@ mod avx512 {
             // sees `p = 0, 1, 2, …` in order, so the sums are the same, and
             // they do not depend on where `A` is read from.
             if AR {
-                steps_on_rows_in_place::<M, NV>(&mut acc, kc, a, lda, b, ldb, ahead);
+                steps_on_rows_in_place::<M, NV>(&mut acc, kc, a, lda, b, ldb);
             } else {
                 let (mut ap, mut bp) = (a, b);
                 for _ in 0..kc / 2 {
                     step(&mut acc, ap, bp);
-                    ahead.tick();
                     step(&mut acc, ap.add(lda), bp.add(ldb));
                     ap = ap.add(2 * lda);
                     bp = bp.add(2 * ldb);
@@ -743,7 +741,6 @@ mod avx512 {
         lda: usize,
         b: *const f32,
         ldb: usize,
-        ahead: &mut Ahead,
     ) {
         // `vbroadcastss` from `[base]`, or from `[base + stride · scale]`,
         // plus a displacement; it only reads the addressed float (not
@@ -812,12 +809,10 @@ mod avx512 {
         // Rows past `M` are never read: their bases are never dereferenced.
         let mut base: [*const f32; 4] = std::array::from_fn(|j| a.wrapping_add(3 * j * lda));
         let mut bp = b;
-        let mut pf = *ahead;
         for _ in 0..kc / 2 {
             // SAFETY: step `p + 1` of `B` is inside it (caller).
             let next = unsafe { bp.add(ldb) };
             step!(base, bp, "");
-            pf.tick();
             step!(base, next, "+4");
             for x in &mut base {
                 *x = x.wrapping_add(2);
@@ -828,7 +823,6 @@ mod avx512 {
         if kc % 2 == 1 {
             step!(base, bp, "");
         }
-        *ahead = pf;
     }
 
     /// A fused epilogue as the kernels take it: the bias of the tile's
@@ -858,7 +852,6 @@ mod avx512 {
         ldc: usize,
         load_c: bool,
         fused: Option<Fused>,
-        ahead: &mut Ahead,
     ) {
         let mask = [lanes(nr), lanes(nr.saturating_sub(16)), 0, 0, 0, 0, 0, 0];
         macro_rules! go {
@@ -867,19 +860,19 @@ mod avx512 {
                     $(
                         // SAFETY: `rows == $m` and the caller's contract.
                         ($m, true, false) => unsafe {
-                            bcast_kernel::<$m, 2, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused, ahead)
+                            bcast_kernel::<$m, 2, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                         // SAFETY: as above.
                         ($m, false, false) => unsafe {
-                            bcast_kernel::<$m, 1, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused, ahead)
+                            bcast_kernel::<$m, 1, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                         // SAFETY: as above.
                         ($m, true, true) => unsafe {
-                            bcast_kernel::<$m, 2, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused, ahead)
+                            bcast_kernel::<$m, 2, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                         // SAFETY: as above.
                         ($m, false, true) => unsafe {
-                            bcast_kernel::<$m, 1, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused, ahead)
+                            bcast_kernel::<$m, 1, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
                         },
                     )*
                     _ => unreachable!("row block of {rows}"),
@@ -1017,38 +1010,51 @@ mod avx512 {
         })
     }
 
-    /// Software prefetch (into L2) of the next packed panel of `B`, one
-    /// cache line per trip of the micro-kernel's loop (two steps of `k`), so
-    /// the panel a caller packed beforehand ([`super::PackedB`]) streams in
-    /// from L3 while the current one is used. Without it, the first row
-    /// block to read a panel waited on L3 for every line; issued in bursts
-    /// instead (tens of lines at the start of each call) the prefetches
-    /// held the fill buffers the kernel's own loads needed, and it slowed.
-    #[derive(Clone, Copy)]
-    pub(super) struct Ahead {
+    /// Software prefetch (into L2) of one address range, spread evenly over
+    /// the micro-kernel calls of the block before the one that reads it, so
+    /// the stream of `B` from L3 overlaps the arithmetic.
+    struct Prefetch {
         next: usize,
         end: usize,
+        per_call: usize,
     }
 
-    impl Ahead {
-        /// Nothing to prefetch.
-        pub(super) fn none() -> Self {
-            Self { next: 0, end: 0 }
-        }
+    impl Prefetch {
+        const NONE: Self = Self {
+            next: 0,
+            end: 0,
+            per_call: 0,
+        };
 
-        /// The lines of the `floats` floats at `p`.
-        fn new(p: *const f32, floats: usize) -> Self {
-            let start = p as usize;
+        /// Elements `first ..= last` of `b` (if that range is dense enough
+        /// to be worth it), over `calls` kernel calls.
+        fn new(
+            b: Raw,
+            first: (usize, usize),
+            last: (usize, usize),
+            useful: usize,
+            calls: usize,
+        ) -> Self {
+            let lo = b.ptr.wrapping_add(first.0 * b.rs + first.1 * b.cs) as usize & !63;
+            let hi = b.ptr.wrapping_add(last.0 * b.rs + last.1 * b.cs + 1) as usize;
+            if hi <= lo || hi - lo > 8 * useful.next_multiple_of(16) / 4 || calls == 0 {
+                return Self::NONE;
+            }
+            let lines = (hi - lo).div_ceil(64);
             Self {
-                next: start & !63,
-                end: start + 4 * floats,
+                next: lo,
+                end: hi,
+                per_call: lines.div_ceil(calls),
             }
         }
 
         #[inline(always)]
-        fn tick(&mut self) {
-            if self.next < self.end {
-                // SAFETY: a prefetch never faults.
+        fn step(&mut self) {
+            for _ in 0..self.per_call {
+                if self.next >= self.end {
+                    return;
+                }
+                // SAFETY: a prefetch never faults; the address is inside `b`.
                 unsafe { _mm_prefetch::<_MM_HINT_T1>(self.next as *const i8) };
                 self.next += 64;
             }
@@ -1068,9 +1074,8 @@ mod avx512 {
     /// streams the panels past it (all passes of one row block in a row
     /// when the whole packed `B` fits in L2). Blocks are visited in the order `B` lies
     /// in memory (chunks outer when `B`'s columns are contiguous, passes
-    /// outer otherwise); with `prepacked` (the caller's [`super::PackedB`]),
-    /// each panel's row blocks prefetch the next panel ([`Ahead`]). Every
-    /// output element is `Σ_p` in order `p = 0, 1, …`
+    /// outer otherwise) and the next outer block of `B` is prefetched
+    /// meanwhile. Every output element is `Σ_p` in order `p = 0, 1, …`
     /// whatever the order of the tiles, so results depend only on the data.
     ///
     /// # Safety
@@ -1149,43 +1154,9 @@ mod avx512 {
                     }
                 }
             };
-            // The pass after the one starting at `p0`, as `balanced` cuts
-            // `k`: its start and depth.
-            let next_pass = |p0: usize| balanced(k, kpasses).find(|&(q, _)| q > p0);
-            // With `B` packed by the caller: the panel read after columns
-            // `j .. j + 32` of the (pass, chunk) block `(p0, kc, j0, nc)`,
-            // in the order the loops below visit the blocks (chunks outer
-            // when `nt`, passes outer otherwise), as its start and length.
-            let width = n.next_multiple_of(NR);
-            let after = |p0: usize, kc: usize, j0: usize, nc: usize, j: usize| -> Ahead {
-                if prepacked.is_null() {
-                    return Ahead::none();
-                }
-                let (p, kcn, jn) = if j + NR < j0 + nc {
-                    (p0, kc, j + NR)
-                } else if nt {
-                    match next_pass(p0) {
-                        Some((p, kcn)) => (p, kcn, j0),
-                        None if j0 + nc < n => (0, balanced(k, kpasses).next().unwrap().1, j0 + nc),
-                        None => return Ahead::none(),
-                    }
-                } else if j0 + nc < n {
-                    (p0, kc, j0 + nc)
-                } else {
-                    match next_pass(p0) {
-                        Some((p, kcn)) => (p, kcn, 0),
-                        None => return Ahead::none(),
-                    }
-                };
-                // (A prefetch hint only: `wrapping_add`, though the caller's
-                // packed `B` holds that panel.)
-                Ahead::new(
-                    prepacked.wrapping_add(packed_panel(p, kcn, jn, width)),
-                    kcn * NR,
-                )
-            };
+            let panels = |nc: usize| nc.div_ceil(NR);
             // One (pass, chunk) block.
-            let block = |p0: usize, kc: usize, j0: usize, nc: usize| {
+            let block = |p0: usize, kc: usize, j0: usize, nc: usize, pf: &mut Prefetch| {
                 let load_c = accumulate || p0 > 0;
                 // The epilogue goes with the last pass over `k`.
                 let fused_at = |j: usize| {
@@ -1209,11 +1180,12 @@ mod avx512 {
                             unsafe { pack_b(b, p0, kc, j0 + jj, nr, pb) };
                             pb.cast_const()
                         } else {
+                            let width = n.next_multiple_of(NR);
                             // SAFETY: the caller's packed `B` holds this panel.
                             unsafe { prepacked.add(packed_panel(p0, kc, j0 + jj, width)) }
                         };
-                        let mut ahead = after(p0, kc, j0, nc, j0 + jj);
                         for (i, rows) in balanced(m, blocks) {
+                            pf.step();
                             let (ap, lda) = a_block(i, rows, p0, kc);
                             // SAFETY: the tile is inside `c`, the `A` block
                             // inside `a` or the packed scratch, the panel
@@ -1232,7 +1204,6 @@ mod avx512 {
                                     ldc,
                                     load_c,
                                     fused_at(j0 + jj),
-                                    &mut ahead,
                                 )
                             };
                         }
@@ -1246,6 +1217,7 @@ mod avx512 {
                 for (i, rows) in balanced(m, blocks) {
                     let (ap, lda) = a_block(i, rows, p0, kc);
                     for (q, jj) in (0..nc).step_by(NR).enumerate() {
+                        pf.step();
                         // SAFETY: the tile is inside `c`; the packed panel
                         // holds `kc × 32` floats.
                         unsafe {
@@ -1262,7 +1234,6 @@ mod avx512 {
                                 ldc,
                                 load_c,
                                 fused_at(j0 + jj),
-                                &mut Ahead::none(),
                             )
                         };
                     }
@@ -1313,7 +1284,6 @@ mod avx512 {
                                     ldc,
                                     accumulate || p0 > 0,
                                     fused,
-                                    &mut Ahead::none(),
                                 )
                             };
                         }
@@ -1321,15 +1291,37 @@ mod avx512 {
                 }
             } else if nt {
                 // `B = Wᵀ`: a chunk of columns is a run of rows of `W`.
-                for (j0, nc) in chunks() {
+                let mut it = chunks().peekable();
+                while let Some((j0, nc)) = it.next() {
+                    let mut pf = match it.peek() {
+                        Some(&(j1, nc1)) => Prefetch::new(
+                            b,
+                            (0, j1),
+                            (k - 1, j1 + nc1 - 1),
+                            k * nc1,
+                            kpasses * blocks * panels(nc),
+                        ),
+                        None => Prefetch::NONE,
+                    };
                     for (p0, kc) in balanced(k, kpasses) {
-                        block(p0, kc, j0, nc);
+                        block(p0, kc, j0, nc, &mut pf);
                     }
                 }
             } else {
-                for (p0, kc) in balanced(k, kpasses) {
+                let mut it = balanced(k, kpasses).peekable();
+                while let Some((p0, kc)) = it.next() {
+                    let mut pf = match it.peek() {
+                        Some(&(p1, kc1)) => Prefetch::new(
+                            b,
+                            (p1, 0),
+                            (p1 + kc1 - 1, n - 1),
+                            kc1 * n,
+                            blocks * panels(n),
+                        ),
+                        None => Prefetch::NONE,
+                    };
                     for (j0, nc) in chunks() {
-                        block(p0, kc, j0, nc);
+                        block(p0, kc, j0, nc, &mut pf);
                     }
                 }
             }
