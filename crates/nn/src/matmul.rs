@@ -24,7 +24,6 @@
 //! of `B` (`A` is read in place when its rows or columns are contiguous)
 //! into thread-local buffers that are reused (no allocation per call once a
 //! shape has been seen), a visiting order that follows `B`'s memory layout
-//! with the next block prefetched into L2 while the current one is used
 //! (`W` is bigger than L2 and is streamed from L3 on every pass), and a
 //! dot-product kernel for outputs narrower than a vector (the 3- and
 //! 1-wide heads, ~2.5× `gemm`). A layer's bias and ReLU can ride on the
@@ -401,8 +400,7 @@ const KC: usize = 256;
 /// Columns of `B` packed at once (`KC × NC` floats, 768 KiB, stay in L2).
 const NC: usize = 768;
 /// The same when `B`'s columns are contiguous (`B = Wᵀ`): a chunk is then
-/// `NC_T` whole rows of `W`, and the next chunk is prefetched into L2 while
-/// this one is used, so both must fit.
+/// `NC_T` whole rows of `W`.
 const NC_T: usize = 256;
 /// Rows of the broadcast micro-kernel (12 × 32 accumulators = 24 zmm).
 const MR: usize = 12;
@@ -1010,57 +1008,6 @@ mod avx512 {
         })
     }
 
-    /// Software prefetch (into L2) of one address range, spread evenly over
-    /// the micro-kernel calls of the block before the one that reads it, so
-    /// the stream of `B` from L3 overlaps the arithmetic.
-    struct Prefetch {
-        next: usize,
-        end: usize,
-        per_call: usize,
-    }
-
-    impl Prefetch {
-        const NONE: Self = Self {
-            next: 0,
-            end: 0,
-            per_call: 0,
-        };
-
-        /// Elements `first ..= last` of `b` (if that range is dense enough
-        /// to be worth it), over `calls` kernel calls.
-        fn new(
-            b: Raw,
-            first: (usize, usize),
-            last: (usize, usize),
-            useful: usize,
-            calls: usize,
-        ) -> Self {
-            let lo = b.ptr.wrapping_add(first.0 * b.rs + first.1 * b.cs) as usize & !63;
-            let hi = b.ptr.wrapping_add(last.0 * b.rs + last.1 * b.cs + 1) as usize;
-            if hi <= lo || hi - lo > 8 * useful.next_multiple_of(16) / 4 || calls == 0 {
-                return Self::NONE;
-            }
-            let lines = (hi - lo).div_ceil(64);
-            Self {
-                next: lo,
-                end: hi,
-                per_call: lines.div_ceil(calls),
-            }
-        }
-
-        #[inline(always)]
-        fn step(&mut self) {
-            for _ in 0..self.per_call {
-                if self.next >= self.end {
-                    return;
-                }
-                // SAFETY: a prefetch never faults; the address is inside `b`.
-                unsafe { _mm_prefetch::<_MM_HINT_T1>(self.next as *const i8) };
-                self.next += 64;
-            }
-        }
-    }
-
     /// `c (+)= a · b` with `c` row-major (`c[i * ldc + j]`, any `a`, `b`
     /// strides), then `fused` on the last pass, BLIS-style: `A` is read in
     /// place when its rows or its columns are contiguous (else packed);
@@ -1074,8 +1021,7 @@ mod avx512 {
     /// streams the panels past it (all passes of one row block in a row
     /// when the whole packed `B` fits in L2). Blocks are visited in the order `B` lies
     /// in memory (chunks outer when `B`'s columns are contiguous, passes
-    /// outer otherwise) and the next outer block of `B` is prefetched
-    /// meanwhile. Every output element is `Σ_p` in order `p = 0, 1, …`
+    /// outer otherwise). Every output element is `Σ_p` in order `p = 0, 1, …`
     /// whatever the order of the tiles, so results depend only on the data.
     ///
     /// # Safety
@@ -1154,9 +1100,8 @@ mod avx512 {
                     }
                 }
             };
-            let panels = |nc: usize| nc.div_ceil(NR);
             // One (pass, chunk) block.
-            let block = |p0: usize, kc: usize, j0: usize, nc: usize, pf: &mut Prefetch| {
+            let block = |p0: usize, kc: usize, j0: usize, nc: usize| {
                 let load_c = accumulate || p0 > 0;
                 // The epilogue goes with the last pass over `k`.
                 let fused_at = |j: usize| {
@@ -1185,7 +1130,6 @@ mod avx512 {
                             unsafe { prepacked.add(packed_panel(p0, kc, j0 + jj, width)) }
                         };
                         for (i, rows) in balanced(m, blocks) {
-                            pf.step();
                             let (ap, lda) = a_block(i, rows, p0, kc);
                             // SAFETY: the tile is inside `c`, the `A` block
                             // inside `a` or the packed scratch, the panel
@@ -1217,7 +1161,6 @@ mod avx512 {
                 for (i, rows) in balanced(m, blocks) {
                     let (ap, lda) = a_block(i, rows, p0, kc);
                     for (q, jj) in (0..nc).step_by(NR).enumerate() {
-                        pf.step();
                         // SAFETY: the tile is inside `c`; the packed panel
                         // holds `kc × 32` floats.
                         unsafe {
@@ -1291,37 +1234,15 @@ mod avx512 {
                 }
             } else if nt {
                 // `B = Wᵀ`: a chunk of columns is a run of rows of `W`.
-                let mut it = chunks().peekable();
-                while let Some((j0, nc)) = it.next() {
-                    let mut pf = match it.peek() {
-                        Some(&(j1, nc1)) => Prefetch::new(
-                            b,
-                            (0, j1),
-                            (k - 1, j1 + nc1 - 1),
-                            k * nc1,
-                            kpasses * blocks * panels(nc),
-                        ),
-                        None => Prefetch::NONE,
-                    };
+                for (j0, nc) in chunks() {
                     for (p0, kc) in balanced(k, kpasses) {
-                        block(p0, kc, j0, nc, &mut pf);
+                        block(p0, kc, j0, nc);
                     }
                 }
             } else {
-                let mut it = balanced(k, kpasses).peekable();
-                while let Some((p0, kc)) = it.next() {
-                    let mut pf = match it.peek() {
-                        Some(&(p1, kc1)) => Prefetch::new(
-                            b,
-                            (p1, 0),
-                            (p1 + kc1 - 1, n - 1),
-                            kc1 * n,
-                            blocks * panels(n),
-                        ),
-                        None => Prefetch::NONE,
-                    };
+                for (p0, kc) in balanced(k, kpasses) {
                     for (j0, nc) in chunks() {
-                        block(p0, kc, j0, nc, &mut pf);
+                        block(p0, kc, j0, nc);
                     }
                 }
             }
