@@ -25,15 +25,15 @@ impl Activation {
             Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(T::ZERO)),
             Activation::Tanh | Activation::ScaledTanh(_) => {
                 let scale = match self {
-                    Activation::ScaledTanh(scale) => Some(T::from_f64(scale)),
+                    Activation::ScaledTanh(scale) => Some(scale),
                     _ => None,
                 };
-                if let Some(x) = as_f32(x) {
-                    // The vector `tanh`, with the scalar function's bits.
-                    crate::tanh::tanh_in_place(x, scale.map(|s| s.to_f64() as f32));
+                // The vector `tanh` where it runs, with the scalar one's bits.
+                let vector = |x: &mut [f32]| crate::tanh::tanh_in_place(x, scale.map(|s| s as f32));
+                if as_f32(x).is_some_and(vector) {
                     return;
                 }
-                match scale {
+                match scale.map(T::from_f64) {
                     None => x.iter_mut().for_each(|v| *v = v.tanh()),
                     Some(s) => x.iter_mut().for_each(|v| *v = s * v.tanh()),
                 }

@@ -148,7 +148,8 @@ impl<T: Float> Linear<T> {
     }
 
     /// Adds the bias to every row of `y` and applies `activation`, row by
-    /// row while the row is in cache.
+    /// row while the row is in cache (a tanh head, narrow, over all its
+    /// rows at once after the biases).
     pub(crate) fn add_bias_and_activate(&self, y: &mut Matrix<T>, activation: Activation) {
         let whole = matches!(activation, Activation::Tanh | Activation::ScaledTanh(_));
         for r in 0..y.rows() {

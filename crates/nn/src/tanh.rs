@@ -22,18 +22,18 @@
 //! granted, provided that this notice is preserved.").
 
 /// `tanh` of every element of `x`, in place, with the bits of
-/// [`f32::tanh`]; `scale · tanh` with `scale`.
-pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) {
+/// [`f32::tanh`] (`scale · tanh` with `scale`), if the vector replica can
+/// run here; whether it ran (else `x` is unchanged, for the caller's scalar
+/// loop).
+pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) -> bool {
     #[cfg(target_arch = "x86_64")]
     if replica_agrees() {
         // SAFETY: `replica_agrees` found AVX-512F.
         unsafe { avx512::tanh_slice(x, scale) };
-        return;
+        return true;
     }
-    match scale {
-        None => x.iter_mut().for_each(|v| *v = v.tanh()),
-        Some(s) => x.iter_mut().for_each(|v| *v = s * v.tanh()),
-    }
+    let _ = (x, scale);
+    false
 }
 
 /// Whether the CPU has AVX-512F and [`avx512::tanh16`] gives the C library's
@@ -338,7 +338,8 @@ mod tests {
         if !replica_agrees() {
             // Another C library: the scalar function runs (checked below).
             let mut x = [0.3f32, -2.0, 30.0];
-            tanh_in_place(&mut x, None);
+            assert!(!tanh_in_place(&mut x, None));
+            crate::Activation::Tanh.forward(&mut x);
             assert_eq!(x, [0.3f32.tanh(), (-2.0f32).tanh(), 30.0f32.tanh()]);
             return;
         }
@@ -369,10 +370,11 @@ mod tests {
                 );
             });
         }
-        // The scaled head: `s · tanh(x)`, the same product.
+        // The scaled head, through the activation: `s · tanh(x)`, the same
+        // product.
         let mut x: Vec<f32> = (0..37).map(|k| k as f32 * 0.173 - 3.0).collect();
         let want: Vec<f32> = x.iter().map(|v| 0.75 * v.tanh()).collect();
-        tanh_in_place(&mut x, Some(0.75));
+        crate::Activation::ScaledTanh(0.75).forward(&mut x);
         assert_eq!(x, want);
     }
 
