@@ -837,14 +837,22 @@ mod tests {
         }
     }
 
+    /// A 100-row batch `(s, a, dy)` of a [`small_ddpg_critic`].
+    type CriticBatch = (Matrix<f32>, Matrix<f32>, Matrix<f32>);
+
+    /// An f32 [`small_ddpg_critic`] and a batch for it.
+    fn f32_critic_and_batch(seed: u64) -> (Mlp<f32>, CriticBatch) {
+        let mut g = rng(seed);
+        let net = small_ddpg_critic(1).build(&mut g).unwrap();
+        let mut f32_matrix = |cols| random_matrix(100, cols, &mut g).cast::<f32>();
+        (net, (f32_matrix(11), f32_matrix(3), f32_matrix(1)))
+    }
+
     #[test]
     fn backward_params_gives_the_same_parameter_gradients_without_input_ones() {
         // In f32 (the kernels of training); both inputs require a gradient.
-        let mut g = rng(5);
-        let mut both: Mlp<f32> = small_ddpg_critic(1).build(&mut g).unwrap();
+        let (mut both, (s, a, dy)) = f32_critic_and_batch(5);
         let mut params = both.clone();
-        let mut f32_matrix = |cols| random_matrix(100, cols, &mut g).cast::<f32>();
-        let (s, a, dy) = (f32_matrix(11), f32_matrix(3), f32_matrix(1));
         both.forward(&[&s, &a]);
         let dx = both.backward(&dy);
         assert_eq!((dx[0].shape(), dx[1].shape()), ((100, 11), (100, 3)));
@@ -861,11 +869,8 @@ mod tests {
 
     #[test]
     fn backward_inputs_gives_the_same_input_gradients_without_weight_ones() {
-        let mut g = rng(6);
-        let mut both: Mlp<f32> = small_ddpg_critic(1).build(&mut g).unwrap();
+        let (mut both, (s, a, dy)) = f32_critic_and_batch(6);
         let mut inputs = both.clone();
-        let mut f32_matrix = |cols| random_matrix(100, cols, &mut g).cast::<f32>();
-        let (s, a, dy) = (f32_matrix(11), f32_matrix(3), f32_matrix(1));
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         both.forward(&[&s, &a]);
         let want: Vec<Vec<u32>> = both
