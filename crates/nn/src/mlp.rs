@@ -777,7 +777,6 @@ mod tests {
         let mut apart = fused.clone();
         let config = crate::AdamConfig::with_lr(1e-2).weight_decay(1e-3);
         let (mut opt_fused, mut opt_apart) = (Adam::new(&fused, config), Adam::new(&apart, config));
-        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         for _ in 0..5 {
             let mut f32_matrix = |cols| random_matrix(64, cols, &mut g).cast::<f32>();
             let (s, a, dy) = (f32_matrix(11), f32_matrix(3), f32_matrix(2));
@@ -787,7 +786,7 @@ mod tests {
             apart.backward_params(&dy);
             opt_apart.step(&mut apart);
             for t in 0..fused.num_tensors() {
-                assert_eq!(bits(fused.tensor(t)), bits(apart.tensor(t)));
+                assert_eq!(slice_bits(fused.tensor(t)), slice_bits(apart.tensor(t)));
             }
         }
         assert_eq!(opt_fused, opt_apart);
@@ -859,8 +858,8 @@ mod tests {
         params.forward(&[&s, &a]);
         params.backward_params(&dy);
         for t in 0..both.num_tensors() {
-            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(both.tensor_mut(t).1), bits(params.tensor_mut(t).1));
+            let grad = |net: &mut Mlp<f32>| slice_bits(net.tensor_mut(t).1);
+            assert_eq!(grad(&mut both), grad(&mut params));
         }
         assert!(params.input_grads().iter().all(|g| g.rows() == 0));
         let saved = both.backward_flops(100) - both.backward_params_flops(100);
@@ -871,19 +870,11 @@ mod tests {
     fn backward_inputs_gives_the_same_input_gradients_without_weight_ones() {
         let (mut both, (s, a, dy)) = f32_critic_and_batch(6);
         let mut inputs = both.clone();
-        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let all_bits = |grads: &[Matrix<f32>]| grads.iter().map(bits).collect::<Vec<_>>();
         both.forward(&[&s, &a]);
-        let want: Vec<Vec<u32>> = both
-            .backward(&dy)
-            .iter()
-            .map(|m| bits(m.as_slice()))
-            .collect();
+        let want = all_bits(both.backward(&dy));
         inputs.forward(&[&s, &a]);
-        let got: Vec<Vec<u32>> = inputs
-            .backward_inputs(&dy)
-            .iter()
-            .map(|m| bits(m.as_slice()))
-            .collect();
+        let got = all_bits(inputs.backward_inputs(&dy));
         assert_eq!(got, want);
         // No weight gradient was computed: they are still the zeros of a
         // network never differentiated.
@@ -939,7 +930,12 @@ mod tests {
 
     /// Bits of a matrix, so NaN and −0 compare exactly.
     fn bits(m: &Matrix<f32>) -> Vec<u32> {
-        m.as_slice().iter().map(|x| x.to_bits()).collect()
+        slice_bits(m.as_slice())
+    }
+
+    /// Bits of a slice (a tensor or its gradient).
+    fn slice_bits(x: &[f32]) -> Vec<u32> {
+        x.iter().map(|v| v.to_bits()).collect()
     }
 
     #[test]
