@@ -881,16 +881,27 @@ mod avx512 {
     }
 
     /// Packs rows `i0 .. i0 + rows` and depths `p0 .. p0 + kc` of `a` as
-    /// `dst[p * rows + r] = a[i0 + r, p0 + p]`: only for an `A` whose rows
-    /// and columns are both strided (one with contiguous rows or columns is
-    /// read in place).
+    /// `dst[p * rows + r] = a[i0 + r, p0 + p]`: for an `A` whose rows and
+    /// columns are both strided, or whose columns are contiguous but far
+    /// apart (see `a_gathered` in [`bcast_gemm`]); one column of at most 16
+    /// rows is then one masked vector.
     ///
     /// # Safety
-    /// The source elements readable, `dst` writable for `kc * rows` floats.
+    /// AVX-512F; the source elements readable, `dst` writable for
+    /// `kc * rows` floats.
+    #[target_feature(enable = "avx512f")]
     unsafe fn pack_a(a: Raw, i0: usize, rows: usize, p0: usize, kc: usize, dst: *mut f32) {
         // SAFETY (whole body): addresses as promised by the caller.
         unsafe {
             let src = a.ptr.add(i0 * a.rs + p0 * a.cs);
+            if a.rs == 1 && rows <= 16 {
+                let mask = lanes(rows);
+                for p in 0..kc {
+                    let x = _mm512_maskz_loadu_ps(mask, src.add(p * a.cs));
+                    _mm512_mask_storeu_ps(dst.add(p * rows), mask, x);
+                }
+                return;
+            }
             for p in 0..kc {
                 for r in 0..rows {
                     *dst.add(p * rows + r) = *src.add(r * a.rs + p * a.cs);
@@ -1044,7 +1055,15 @@ mod avx512 {
         SCRATCH.with_borrow_mut(|s| {
             let kpasses = k.div_ceil(KC);
             let kmax = k.div_ceil(kpasses);
+            // Columns of `A` contiguous: the kernel broadcasts from them in
+            // place ...
             let a_direct = a.rs == 1 && m > 1;
+            // ... but when its columns lie a cache line or more apart (a
+            // weight gradient's `dyᵀ`) and each row block serves several
+            // panels, a step read in place touches a line of its own: the
+            // block is packed once and reused instead (the 750² `dW` 6 %
+            // faster, the same bits).
+            let a_gathered = a_direct && a.cs >= 16 && n > NR;
             // Rows of `A` contiguous: the kernel broadcasts from them in place.
             let a_rows = !a_direct && a.cs == 1;
             // Chunks outer only while the whole of `A` stays in L2.
@@ -1067,7 +1086,9 @@ mod avx512 {
             let rows_outer =
                 !a_direct && !a_whole && kpasses > 1 && nchunks == 1 && k * chunk <= 1 << 18;
             let pb = lines(&mut s.b, if rows_outer { k } else { kmax } * chunk);
-            let pa = if a_direct || a_rows {
+            let pa = if a_gathered {
+                lines(&mut s.a, MR * kmax)
+            } else if a_direct || a_rows {
                 std::ptr::null_mut()
             } else if a_whole {
                 let pa = lines(&mut s.a, m * k);
@@ -1088,7 +1109,10 @@ mod avx512 {
             let a_block = |i: usize, rows: usize, p0: usize, kc: usize| -> (*const f32, usize) {
                 // SAFETY: in bounds of `a` (caller) and of the scratch.
                 unsafe {
-                    if a_direct {
+                    if a_gathered {
+                        pack_a(a, i, rows, p0, kc, pa);
+                        (pa.cast_const(), rows)
+                    } else if a_direct {
                         (a.ptr.add(i + p0 * a.cs), a.cs)
                     } else if a_rows {
                         (a.ptr.add(i * a.rs + p0), a.rs)
@@ -1719,14 +1743,15 @@ mod tests {
         }
         let value =
             |i: usize, salt: usize| ((i * 2_654_435_761 + salt) % 1999) as f32 / 997.0 - 1.0;
-        for m in 1..=12 {
+        for m in (1..=12).chain([13, 25]) {
             for &k in &[1, 2, 7, 256, 513] {
                 let n = 40 + m;
                 let b: Vec<f32> = (0..k * n).map(|i| value(i, 7)).collect();
                 let base: Vec<f32> = (0..m * k).map(|i| value(i, 3)).collect();
                 let c0: Vec<f32> = (0..m * n).map(|i| value(i, 11)).collect();
-                // (rows, then columns, then neither contiguous): A(i, p) at i * rs + p * cs.
-                for (rs, cs) in [(k + 3, 1), (1, m + 2), (2 * k + 1, 2)] {
+                // (rows, then columns (read in place, then packed block by
+                // block), then neither contiguous): A(i, p) at i * rs + p * cs.
+                for (rs, cs) in [(k + 3, 1), (1, m + 2), (1, m + 21), (2 * k + 1, 2)] {
                     let mut data = vec![f32::NAN; (m - 1) * rs + (k - 1) * cs + 1];
                     for i in 0..m {
                         for p in 0..k {
