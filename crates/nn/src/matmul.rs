@@ -1043,11 +1043,13 @@ mod avx512 {
 
     /// `c (+)= a · b` with `c` row-major (`c[i * ldc + j]`, any `a`, `b`
     /// strides), then `fused` on the last pass, BLIS-style: `A` is read in
-    /// place when its rows or its columns are contiguous (else packed);
-    /// `k` runs in passes of ≤ `KC` and `n` in chunks, each (pass, chunk)
-    /// block of `B` packed into 32-column panels. When `A` is small and
-    /// stays in L2 whole (and its columns are not contiguous), each panel
-    /// is packed just before use into one L1-resident buffer and every row
+    /// place when its rows or its columns are contiguous (else packed, and
+    /// a weight gradient's far-apart columns packed block by block);
+    /// `k` runs in passes (of ≤ `KC`, or one, see [`super::passes`]) and
+    /// `n` in chunks, each (pass, chunk) block of `B` packed into 32-column
+    /// panels. When `A` is small and stays in L2 whole (and its columns are
+    /// not contiguous), each panel is packed just before use into one
+    /// buffer (in L1 when the pass is at most `KC` deep) and every row
     /// block of `A` streams past it; else,
     /// the block's panels stay in L2 and for every row block of ≤ `MR` rows
     /// (sized evenly) the `A` block stays in L1 while the micro-kernel
@@ -1158,8 +1160,8 @@ mod avx512 {
                     })
                 };
                 if a_whole {
-                    // Panel outer, rows inner: the panel stays in L1 and `A`
-                    // (in L2) streams past it, which moves 12 floats per step
+                    // Panel outer, rows inner: the panel stays in L1 (or
+                    // close, in L2) and `A` streams past it, which moves 12 floats per step
                     // from L2 instead of 32: 2–6 % faster at the 100-row
                     // shapes (measured, `A` packed), a few % slower when `A`'s
                     // columns are contiguous (so not then).
