@@ -36,23 +36,35 @@ fn bench_nn_prints_gflops_against_the_sgemm_peak() {
 
 #[test]
 fn bench_agent_prints_iterations_and_the_share_of_the_peak() {
-    let o = batchrl(&["bench", "agent", "--agents", "BC", "--seconds", "0.05"]);
+    let o = batchrl(&["bench", "agent", "--agents", "BC,DDPG", "--seconds", "0.05"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8(o.stdout).unwrap();
     for dims in ["(11, 3)", "(17, 6)"] {
-        let line = table
-            .lines()
-            .find(|l| l.starts_with("BC ") && l.contains(dims))
-            .unwrap_or_else(|| panic!("no BC {dims} row in\n{table}"));
-        // iter/s, GFLOP/iter, GFLOP/s, peak, then the share with its '%'.
-        let numbers: Vec<f64> = line
-            .split_whitespace()
-            .skip(3)
-            .map(|x| x.trim_end_matches('%').parse().unwrap())
-            .collect();
-        assert_eq!(numbers.len(), 5, "{line}");
-        assert!(numbers.iter().all(|&x| x > 0.0), "{line}");
-        assert!(line.trim_end().ends_with('%'), "{line}");
+        // iter/s, GFLOP/iter, GFLOP/s, peak, the share with its '%'; then
+        // the reference count and its share, or dashes without one (BC).
+        for (agent, reference) in [("BC ", false), ("DDPG ", true)] {
+            let line = table
+                .lines()
+                .find(|l| l.starts_with(agent) && l.contains(dims))
+                .unwrap_or_else(|| panic!("no {agent}{dims} row in\n{table}"));
+            let fields: Vec<&str> = line.split_whitespace().skip(3).collect();
+            assert_eq!(fields.len(), 7, "{line}");
+            let numbers: Vec<f64> = fields
+                .iter()
+                .filter(|&&x| x != "—")
+                .map(|x| x.trim_end_matches('%').parse().unwrap())
+                .collect();
+            assert_eq!(numbers.len(), if reference { 7 } else { 5 }, "{line}");
+            assert!(numbers.iter().all(|&x| x > 0.0), "{line}");
+            assert!(fields[4].ends_with('%'), "{line}");
+            if reference {
+                assert!(fields[6].ends_with('%'), "{line}");
+                // The reference count is larger: it adds gradients nothing reads.
+                assert!(numbers[5] > numbers[1], "{line}");
+            } else {
+                assert_eq!(&fields[5..], ["—", "—"], "{line}");
+            }
+        }
     }
     let o = batchrl(&["bench", "agent", "--agents", "NoSuchAgent"]);
     assert_eq!(o.status.code(), Some(2));

@@ -323,6 +323,15 @@ pub trait Agent: Send {
     /// Floating-point operations of the matrix products in one training iteration.
     fn flops_per_iteration(&self) -> f64;
 
+    /// The same for the authors' PyTorch code of the same iteration
+    /// (`sfujim/BCQ`: `BCQ.py`, `DDPG.py`), whose autograd also takes
+    /// gradients that nothing reads; the count behind DESIGN.md's
+    /// ≈ 3.25 GFLOP per BCQ iteration and ≈ 0.28 per DDPG one. `None` for
+    /// agents without such a reference.
+    fn reference_flops_per_iteration(&self) -> Option<f64> {
+        None
+    }
+
     /// Every parameter, optimiser state and generator position.
     fn checkpoint(&self) -> Checkpoint;
 

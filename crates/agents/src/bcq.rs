@@ -483,6 +483,33 @@ impl Agent for Bcq {
             + critic.forward_flops(b) + critic.backward_inputs_flops(b)
     }
 
+    fn reference_flops_per_iteration(&self) -> Option<f64> {
+        let (b, n) = (self.config.batch_size, self.config.n_target);
+        let (enc, dec) = (self.vae.encoder(), self.vae.decoder());
+        let (actor, critic) = (&self.actor.net, &self.critic1.net);
+        // `BCQ.py`'s `train`, product by product. Its VAE step also takes
+        // the decoder's input gradient over `[s, z]` whole; the target is
+        // the same; each critic's backward takes its hidden input gradients.
+        // Its actor step backpropagates into the decoder too (the sampled
+        // actions are not detached) and takes Q1's weight gradients, and
+        // the input gradients of ξ and Q1 over `[s, a]` whole.
+        let vae = enc.forward_flops(b)
+            + dec.forward_flops(b)
+            + enc.autograd_backward_flops(b, false)
+            + dec.autograd_backward_flops(b, true);
+        let target = dec.forward_flops(n * b)
+            + actor.forward_flops(n * b)
+            + 2.0 * critic.forward_flops(n * b);
+        let critics = 2.0 * (critic.forward_flops(b) + critic.autograd_backward_flops(b, false));
+        let actor_step = dec.forward_flops(b)
+            + actor.forward_flops(b)
+            + critic.forward_flops(b)
+            + critic.autograd_backward_flops(b, true)
+            + actor.autograd_backward_flops(b, true)
+            + dec.autograd_backward_flops(b, false);
+        Some(vae + target + critics + actor_step)
+    }
+
     fn checkpoint(&self) -> Checkpoint {
         let mut ckpt = Checkpoint::new();
         save_header(&mut ckpt, self);

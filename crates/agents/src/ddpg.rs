@@ -225,6 +225,24 @@ impl Agent for Ddpg {
             + critic.backward_inputs_flops(b)
     }
 
+    fn reference_flops_per_iteration(&self) -> Option<f64> {
+        let b = self.config.batch_size;
+        let (actor, critic) = (&self.actor.net, &self.critic.net);
+        // `DDPG.py`'s `train`: the target; the critic step (its input
+        // gradients over `[h, a]` whole); the actor step, which also takes
+        // the critic's weight gradients.
+        Some(
+            actor.forward_flops(b)
+                + critic.forward_flops(b)
+                + critic.forward_flops(b)
+                + critic.autograd_backward_flops(b, false)
+                + actor.forward_flops(b)
+                + critic.forward_flops(b)
+                + critic.autograd_backward_flops(b, false)
+                + actor.autograd_backward_flops(b, false),
+        )
+    }
+
     fn checkpoint(&self) -> Checkpoint {
         let mut ckpt = Checkpoint::new();
         save_header(&mut ckpt, self);

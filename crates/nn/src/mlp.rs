@@ -546,6 +546,19 @@ impl<T: Float> Mlp<T> {
         self.backward_pass_flops(rows, false)
     }
 
+    /// Floating-point operations in the matrix products of PyTorch's
+    /// autograd backward through the same network over `rows` samples, for
+    /// counting a reference implementation's work: every weight gradient,
+    /// and every layer's input gradient over its whole (concatenated)
+    /// input, the first layer's only when `input_grad` (some input of the
+    /// network requires a gradient there).
+    pub fn autograd_backward_flops(&self, rows: usize, input_grad: bool) -> f64 {
+        let first = self.layers.first().map_or(0.0, |l| {
+            2.0 * rows as f64 * l.in_features() as f64 * l.out_features() as f64
+        });
+        2.0 * self.forward_flops(rows) - if input_grad { 0.0 } else { first }
+    }
+
     fn backward_pass_flops(&self, rows: usize, input_grads: bool) -> f64 {
         let mut flops = self.forward_flops(rows);
         for (l, layer) in self.layers.iter().enumerate() {
@@ -985,6 +998,33 @@ mod tests {
                 assert_eq!(bits(net.output()), kept, "net {i}: forward's output kept");
             }
         }
+    }
+
+    #[test]
+    fn flop_counts_by_hand() {
+        // DDPG's critic at Hopper's sizes: 11 → 400, then [400, 3] → 300 → 1.
+        let arch = MlpBuilder::new()
+            .input_no_grad(11)
+            .layer(400, Activation::Relu)
+            .input(3)
+            .layer(300, Activation::Relu)
+            .layer(1, Activation::Identity);
+        let net: Mlp<f32> = arch.build(&mut rng(13)).unwrap();
+        // 2 · 100 · (11 · 400 + 403 · 300 + 300 · 1).
+        assert_eq!(net.forward_flops(100), 25_120_000.0);
+        // Weight gradients, then the input gradients of l2 over its hidden
+        // columns (400 · 300) and of l3: with the action's columns when they
+        // are wanted.
+        assert_eq!(net.backward_params_flops(100), 25_120_000.0 + 24_060_000.0);
+        assert_eq!(net.backward_flops(100), 25_120_000.0 + 24_240_000.0);
+        assert_eq!(net.backward_inputs_flops(100), 24_240_000.0);
+        // PyTorch's autograd: every input gradient over the whole input,
+        // the first layer's only when asked.
+        assert_eq!(
+            net.autograd_backward_flops(100, false),
+            50_240_000.0 - 880_000.0
+        );
+        assert_eq!(net.autograd_backward_flops(100, true), 50_240_000.0);
     }
 
     #[test]
