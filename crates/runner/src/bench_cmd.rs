@@ -22,7 +22,9 @@ pub enum BenchCommand {
     },
     /// Training iterations/s of each agent at Hopper (11, 3) and HalfCheetah
     /// (17, 6) sizes, single-threaded, with GFLOP/s against the single-core
-    /// sgemm peak, measured in alternation with each row's iterations.
+    /// sgemm peak, measured in alternation with each row's iterations; for
+    /// BCQ and DDPG also the share by the FLOP count of the authors' PyTorch
+    /// code for the same iteration.
     Agent {
         /// Seconds of training timed per agent and size (about as many
         /// again go to the peak's products in between).
