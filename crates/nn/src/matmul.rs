@@ -199,6 +199,8 @@ pub(crate) struct PackedB {
     /// Shape of the packed `B` (`k × n`); `None` when nothing is packed
     /// (no AVX-512, not `f32`), and the products fall back to [`matmul`].
     shape: Option<(usize, usize)>,
+    /// Passes over `k` the panels were packed in ([`passes`]).
+    kpasses: usize,
 }
 
 impl PackedB {
@@ -218,7 +220,8 @@ impl PackedB {
             rs: b.rs,
             cs: b.cs,
         };
-        for (p0, kc) in balanced(k, passes(k, true, raw.rs == 1 && raw.cs != 1)) {
+        self.kpasses = passes(k, true, raw.rs == 1 && raw.cs != 1);
+        for (p0, kc) in balanced(k, self.kpasses) {
             for j0 in (0..n).step_by(NR) {
                 // SAFETY: AVX-512F is present; the view was bounds-checked and
                 // the scratch holds `k × width` floats.
@@ -282,6 +285,7 @@ pub(crate) fn matmul_packed<T: Float>(
         if m > 0
             && c.cs == 1
             && a_whole_in_l2(m, k, &ra)
+            && packed.kpasses == passes(k, true, rb.rs == 1 && rb.cs != 1)
             && choose(m, k, n, &ra, &rb, c.rs, c.cs) == Kernel::Bcast
         {
             // `T` is `f32`: only then is `packed.shape` set.
