@@ -220,7 +220,7 @@ impl PackedB {
             rs: b.rs,
             cs: b.cs,
         };
-        self.kpasses = passes(k, true, raw.rs == 1 && raw.cs != 1);
+        self.kpasses = passes(k, true, raw.transposed());
         for (p0, kc) in balanced(k, self.kpasses) {
             for j0 in (0..n).step_by(NR) {
                 // SAFETY: AVX-512F is present; the view was bounds-checked and
@@ -285,7 +285,7 @@ pub(crate) fn matmul_packed<T: Float>(
         if m > 0
             && c.cs == 1
             && a_whole_in_l2(m, k, &ra)
-            && packed.kpasses == passes(k, true, rb.rs == 1 && rb.cs != 1)
+            && packed.kpasses == passes(k, true, rb.transposed())
             && choose(m, k, n, &ra, &rb, c.rs, c.cs) == Kernel::Bcast
         {
             // `T` is `f32`: only then is `packed.shape` set.
@@ -486,6 +486,12 @@ struct Raw {
 }
 
 impl Raw {
+    /// Columns contiguous and rows not: a transposed row-major matrix
+    /// (`B = Wᵀ`).
+    fn transposed(&self) -> bool {
+        self.rs == 1 && self.cs != 1
+    }
+
     fn t(self) -> Self {
         Self {
             ptr: self.ptr,
@@ -1081,7 +1087,10 @@ mod avx512 {
         prepacked: *const f32,
     ) {
         SCRATCH.with_borrow_mut(|s| {
-            let kpasses = super::passes(k, a_whole_in_l2(m, k, &a), b.rs == 1 && b.cs != 1);
+            // A small `A` stays in L2 whole (packed once if it must be); a
+            // large strided one is packed block by block.
+            let a_whole = a_whole_in_l2(m, k, &a);
+            let kpasses = super::passes(k, a_whole, b.transposed());
             let kmax = k.div_ceil(kpasses);
             // Columns of `A` contiguous: the kernel broadcasts from them in
             // place ...
@@ -1095,14 +1104,11 @@ mod avx512 {
             // Rows of `A` contiguous: the kernel broadcasts from them in place.
             let a_rows = !a_direct && a.cs == 1;
             // Chunks outer only while the whole of `A` stays in L2.
-            let nt = b.rs == 1 && b.cs != 1 && k > 1 && (a_direct || m * k <= 1 << 17);
+            let nt = b.transposed() && k > 1 && (a_direct || m * k <= 1 << 17);
             let ncmax = if nt { NC_T } else { NC };
             let nchunks = n.div_ceil(ncmax);
             let chunk = n.div_ceil(nchunks).next_multiple_of(NR);
             let blocks = m.div_ceil(MR);
-            // A small `A` stays in L2 whole (packed once if it must be); a
-            // large strided one is packed block by block.
-            let a_whole = a_whole_in_l2(m, k, &a);
             debug_assert!(
                 prepacked.is_null() || a_whole,
                 "B prepacked but A not whole in L2"

@@ -523,10 +523,7 @@ impl<T: Float> Mlp<T> {
     /// Floating-point operations in the matrix products of one forward pass
     /// over `rows` samples.
     pub fn forward_flops(&self, rows: usize) -> f64 {
-        self.layers
-            .iter()
-            .map(|l| 2.0 * rows as f64 * l.in_features() as f64 * l.out_features() as f64)
-            .sum()
+        self.layers.iter().map(|l| product_flops(l, rows)).sum()
     }
 
     /// Floating-point operations in the matrix products of one backward pass
@@ -553,9 +550,7 @@ impl<T: Float> Mlp<T> {
     /// input, the first layer's only when `input_grad` (some input of the
     /// network requires a gradient there).
     pub fn autograd_backward_flops(&self, rows: usize, input_grad: bool) -> f64 {
-        let first = self.layers.first().map_or(0.0, |l| {
-            2.0 * rows as f64 * l.in_features() as f64 * l.out_features() as f64
-        });
+        let first = self.layers.first().map_or(0.0, |l| product_flops(l, rows));
         2.0 * self.forward_flops(rows) - if input_grad { 0.0 } else { first }
     }
 
@@ -577,6 +572,12 @@ impl<T: Float> Mlp<T> {
         }
         flops
     }
+}
+
+/// Floating-point operations of one of `layer`'s products over `rows`
+/// samples (its forward, its weight gradient, or its whole input gradient).
+fn product_flops<T: Float>(layer: &Linear<T>, rows: usize) -> f64 {
+    2.0 * rows as f64 * layer.in_features() as f64 * layer.out_features() as f64
 }
 
 /// Copies the rows `rows` of the inputs `ids` side by side into `dst`.
