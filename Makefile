@@ -5,7 +5,7 @@ SCALE ?= quick
 JOBS ?=
 JOBS_FLAG := $(if $(JOBS),--jobs $(JOBS),)
 
-.PHONY: setup build test run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures reference slurm-check
+.PHONY: setup build test test-next-path run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures reference slurm-check
 
 ## setup: download the PyPI wheel mujoco==3.17.0, check it, extract libmujoco into .mujoco/lib
 setup:
@@ -18,6 +18,12 @@ build: setup
 ## test: every unit, integration and end-to-end test (optimised build)
 test: build
 	$(CARGO) test --release --locked --workspace
+
+## test-next-path: the nn and agents tests on the next f32 kernel path below the one this CPU picks
+test-next-path: build
+	@next=$$(if grep -qw avx512f /proc/cpuinfo; then echo avx2; else echo portable; fi); \
+	echo "nn and agents tests with BATCHRL_KERNELS=$$next"; \
+	BATCHRL_KERNELS=$$next $(CARGO) test --release --locked -p nn -p agents
 
 ## run: the quickstart: BCQ vs DDPG on a random Pendulum batch, with a figure and a summary
 run: build

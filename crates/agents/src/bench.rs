@@ -58,8 +58,10 @@ impl fmt::Display for AgentBenchReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "agent bench: one thread, f32; % peak against the single-core sgemm peak (2048³) \
-             measured in alternation with each row's iterations (both means over the same seconds)"
+            "agent bench: one thread, f32 kernels: {} on {}; % peak against the single-core sgemm peak (2048³) \
+             measured in alternation with each row's iterations (both means over the same seconds)",
+            nn::kernel_path(),
+            nn::cpu_model()
         )?;
         writeln!(
             f,

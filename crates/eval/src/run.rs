@@ -185,6 +185,9 @@ pub fn execute(
     extra.insert("env".to_string(), config.env.clone());
     extra.insert("batch".to_string(), config.batch_kind.clone());
     extra.insert("agent".to_string(), config.label.clone());
+    // Where the run ran (the numbers are the same on every path and CPU).
+    extra.insert("kernel_path".to_string(), nn::kernel_path().to_string());
+    extra.insert("cpu".to_string(), nn::cpu_model());
     let meta = RunMeta {
         config: serde_json::json!({ "run": config, "agent_resolved": agent.config() }),
         crate_version: env!("CARGO_PKG_VERSION").to_string(),

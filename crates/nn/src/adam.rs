@@ -3,7 +3,7 @@
 
 use std::any::TypeId;
 
-use crate::{Float, Parameters};
+use crate::{Float, KernelPath, Parameters};
 
 /// Hyperparameters of [`Adam`]; the defaults are PyTorch's.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -183,13 +183,16 @@ impl<T: Float> AdamStep<'_, T> {
             grad.len() == theta.len() && v.len() == theta.len(),
             "optimiser built for another network"
         );
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked just above.
-            unsafe { update_avx512(theta, grad, m, v, &self.k) };
-            return;
+        match crate::kernels::kernel_path() {
+            // SAFETY: the path's CPU features are present (`kernel_path`
+            // only returns available paths).
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx512 => unsafe { update_avx512(theta, grad, m, v, &self.k) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx2 => unsafe { update_avx2(theta, grad, m, v, &self.k) },
+            _ => update(theta, grad, m, v, &self.k),
         }
-        update(theta, grad, m, v, &self.k);
     }
 }
 
@@ -232,6 +235,22 @@ fn update<T: Float>(theta: &mut [T], grad: &[T], m: &mut [T], v: &mut [T], k: &C
         };
         *p -= k.step_size * (*m / denom);
     }
+}
+
+/// [`update`] compiled for AVX2 (8 lanes, the division itself).
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn update_avx2<T: Float>(
+    theta: &mut [T],
+    grad: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    k: &Constants<T>,
+) {
+    update(theta, grad, m, v, k);
 }
 
 /// `RN(1/c)`, the `f32` nearest to `1/c`: the `f64` quotient rounded to
@@ -384,10 +403,7 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn the_avx512_update_computes_the_same_bits() {
-        if !std::arch::is_x86_feature_detected!("avx512f") {
-            return;
-        }
+    fn the_vector_updates_compute_the_same_bits() {
         let n = 1037;
         let f = |k: usize| ((k * 7919 % 1000) as f32 / 500.0 - 1.0) * 1e-2;
         let (theta, mut grad): (Vec<f32>, Vec<f32>) =
@@ -420,15 +436,27 @@ mod tests {
                 bc2_reciprocal: (bc2_sqrt != 1.0).then(|| reciprocal_rn(bc2_sqrt)).flatten(),
             };
             let (mut t1, mut m1, mut v1) = (theta.clone(), m.clone(), v.clone());
-            let (mut t2, mut m2, mut v2) = (theta.clone(), m.clone(), v.clone());
             update(&mut t1, &grad, &mut m1, &mut v1, &k);
-            // SAFETY: AVX-512F was detected above.
-            unsafe { update_avx512(&mut t2, &grad, &mut m2, &mut v2, &k) };
             let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-            assert_eq!(
-                (bits(&t1), bits(&m1), bits(&v1)),
-                (bits(&t2), bits(&m2), bits(&v2))
-            );
+            for path in [KernelPath::Avx512, KernelPath::Avx2] {
+                if !path.available() {
+                    continue;
+                }
+                let (mut t2, mut m2, mut v2) = (theta.clone(), m.clone(), v.clone());
+                // SAFETY: the path's CPU features are present.
+                unsafe {
+                    if path == KernelPath::Avx512 {
+                        update_avx512(&mut t2, &grad, &mut m2, &mut v2, &k)
+                    } else {
+                        update_avx2(&mut t2, &grad, &mut m2, &mut v2, &k)
+                    }
+                };
+                assert_eq!(
+                    (bits(&t1), bits(&m1), bits(&v1)),
+                    (bits(&t2), bits(&m2), bits(&v2)),
+                    "{path}"
+                );
+            }
             assert!(v1[2].is_infinite() && t1[3].is_nan());
         }
     }

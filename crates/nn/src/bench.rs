@@ -75,7 +75,7 @@ pub struct BenchReport {
 
 impl fmt::Display for BenchReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "nn bench: f32, one thread, {}", crate::matmul::BACKEND)?;
+        writeln!(f, "nn bench: f32, one thread, {}", crate::matmul::backend())?;
         writeln!(
             f,
             "% peak: against the sgemm peak measured in alternation with each case (both means over the same seconds)"

@@ -6,7 +6,7 @@ use std::ops::Range;
 use rand::{Rng, RngExt};
 
 use crate::matmul::{Epilogue, PackedB, View, ViewMut, matmul, matmul_fused, matmul_packed};
-use crate::{Activation, Float, Matrix, Parameters};
+use crate::{Activation, Float, KernelPath, Matrix, Parameters};
 
 /// A fully connected layer with PyTorch's `nn.Linear` parameter layout
 /// (`weight: [out, in]`, `bias: [out]`) and its gradients.
@@ -284,13 +284,20 @@ impl<T: Float> Linear<T> {
             "activation output and gradient differ in shape"
         );
         self.grad_bias.fill(T::ZERO);
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked just above.
-            unsafe { activation_and_bias_avx512(activation, y, dy, g, &mut self.grad_bias) };
-            return;
+        match crate::kernels::kernel_path() {
+            // SAFETY: the path's CPU features are present (`kernel_path`
+            // only returns available paths).
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx512 => unsafe {
+                activation_and_bias_avx512(activation, y, dy, g, &mut self.grad_bias)
+            },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx2 => unsafe {
+                activation_and_bias_avx2(activation, y, dy, g, &mut self.grad_bias)
+            },
+            _ => activation_and_bias(activation, y, dy, g, &mut self.grad_bias),
         }
-        activation_and_bias(activation, y, dy, g, &mut self.grad_bias);
     }
 
     /// Weight gradient of block `k`, `dW_k = dyᵀ · x`, and its input
@@ -439,6 +446,22 @@ unsafe fn activation_and_bias_avx512<T: Float>(
     activation_and_bias(activation, y, dy, g, grad_bias);
 }
 
+/// [`activation_and_bias`] compiled for AVX2 (8 lanes).
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn activation_and_bias_avx2<T: Float>(
+    activation: Activation,
+    y: &Matrix<T>,
+    dy: Option<&Matrix<T>>,
+    g: &mut Matrix<T>,
+    grad_bias: &mut [T],
+) {
+    activation_and_bias(activation, y, dy, g, grad_bias);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -549,10 +572,8 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn the_avx512_activation_pass_computes_the_same_bits() {
-        if !std::arch::is_x86_feature_detected!("avx512f") {
-            return;
-        }
+    fn the_vector_activation_passes_compute_the_same_bits() {
+        let (avx512, avx2) = (KernelPath::Avx512.available(), KernelPath::Avx2.available());
         let mut g = rng(21);
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         for activation in [
@@ -565,15 +586,23 @@ mod tests {
             let y: Matrix<f32> = random_matrix(29, 37, &mut g).cast();
             let dy: Matrix<f32> = random_matrix(29, 37, &mut g).cast();
             for src in [None, Some(&dy)] {
-                let (mut g1, mut g2) = (dy.clone(), dy.clone());
+                let mut g1 = dy.clone();
                 g1.as_mut_slice().iter_mut().for_each(|x| *x *= 0.5);
-                g2.copy_from(&g1);
-                let (mut b1, mut b2) = (vec![0.0f32; 37], vec![0.0f32; 37]);
-                activation_and_bias(activation, &y, src, &mut g1, &mut b1);
-                // SAFETY: AVX-512F was detected above.
-                unsafe { activation_and_bias_avx512(activation, &y, src, &mut g2, &mut b2) };
-                assert_eq!(bits(g1.as_slice()), bits(g2.as_slice()), "{activation:?}");
-                assert_eq!(bits(&b1), bits(&b2), "{activation:?}");
+                let (mut g2, mut g3) = (g1.clone(), g1.clone());
+                let mut b = [vec![0.0f32; 37], vec![0.0f32; 37], vec![0.0f32; 37]];
+                activation_and_bias(activation, &y, src, &mut g1, &mut b[0]);
+                if avx512 {
+                    // SAFETY: AVX-512F is present.
+                    unsafe { activation_and_bias_avx512(activation, &y, src, &mut g2, &mut b[1]) };
+                    assert_eq!(bits(g1.as_slice()), bits(g2.as_slice()), "{activation:?}");
+                    assert_eq!(bits(&b[0]), bits(&b[1]), "{activation:?}");
+                }
+                if avx2 {
+                    // SAFETY: AVX2 and FMA are present.
+                    unsafe { activation_and_bias_avx2(activation, &y, src, &mut g3, &mut b[2]) };
+                    assert_eq!(bits(g1.as_slice()), bits(g3.as_slice()), "{activation:?}");
+                    assert_eq!(bits(&b[0]), bits(&b[2]), "{activation:?}");
+                }
             }
         }
     }

@@ -1,40 +1,46 @@
 //! The one matrix product everything else is built on: `C (+)= A · B` over
 //! strided views, single-threaded.
 //!
-//! Backend chosen by measurement on the project machine (2-core Sapphire
-//! Rapids Xeon with AVX-512, one thread, f32, GFLOP/s, median of repeats,
-//! `A`/`B` row-major unless marked ᵀ):
+//! # The same bits on every CPU
 //!
-//! | shape `m×k×n`                      | matrixmultiply 0.3.11 (avx512) | gemm 0.19 (x86-v4) |
-//! |------------------------------------|------:|------:|
-//! | 2048×2048×2048 (peak)              | 180 | 217 |
-//! | 100×750×750, `Bᵀ` (forward)        | 141 | 161 |
-//! | 100×750×750 (backward `dx`)        | 152 | 178 |
-//! | 750×100×750, `Aᵀ` (backward `dW`)  | 187 | 202 |
-//! | 100×14×750, `Bᵀ` (first layer)     | 119 | 130 |
-//! | 1000×750×750, `Bᵀ` (1000-row pass) | 188 | 213 |
-//! | 1000×750×3, `Bᵀ` (output head)     |  18 |  21 |
+//! Every f32 product computes each output element in one of two orders,
+//! chosen from the shapes and layouts alone ([`choose`]), never from the
+//! CPU:
 //!
-//! `gemm` (pure Rust, runtime-dispatched AVX-512 kernels, its `rayon`
-//! feature off) won those by 8–20 % and remains the portable path (`f64`,
-//! CPUs without AVX-512F, outputs without a unit stride). For `f32` on
-//! AVX-512F this module has its own kernels (below), measured against `gemm`
-//! in the same process (`cargo test -p nn --release perf -- --ignored
-//! --nocapture`): a 12 × 32 broadcast micro-kernel with BLIS-style packing
-//! of `B` (`A` is read in place when its rows or columns are contiguous)
-//! into thread-local buffers that are reused (no allocation per call once a
-//! shape has been seen), a visiting order that follows `B`'s memory layout
-//! (`W` is bigger than L2 and is streamed from L3 on every pass), and a
-//! dot-product kernel for outputs narrower than a vector (the 3- and
-//! 1-wide heads, ~2.5× `gemm`). A layer's bias and ReLU can ride on the
-//! product's last store ([`matmul_fused`]) instead of a second pass over the
-//! output. Weights stay in PyTorch's `[out, in]` layout. Every summation
-//! order depends only on the shapes, so results are bit-reproducible.
+//! - **broadcast** (every product but the narrow heads): the FMA chain
+//!   `c = fma(a[i,p], b[p,j], c)` over `p = 0, 1, …, k−1` in order, from the
+//!   old value when accumulating and `+0` otherwise, then the fused bias
+//!   (`c + bias[j]`) and ReLU (`maxps(c, 0)`) if given;
+//! - **dot** (outputs narrower than 16 with `A`'s rows and `B`'s columns
+//!   contiguous): 16 lane sums, lane `l` the FMA chain over
+//!   `p = l, l + 16, …` (the last step adds `0 · 0` past `k`), reduced
+//!   16 → 8 → 4 → 2 → 1 by adding halves, then added to the old value when
+//!   accumulating.
+//!
+//! Three implementations, one file each, compute those orders: `avx512`
+//! (a 12 × 32 broadcast micro-kernel with BLIS-style packing of `B`, `A`
+//! read in place when its rows or columns are contiguous, thread-local
+//! buffers reused across calls, a visiting order that follows `B`'s memory
+//! layout, the dot kernel for the 3- and 1-wide heads), `avx2` (AVX2 + FMA:
+//! a 6 × 16 micro-kernel over packed `A` and `B`, the dot kernel's 16 lanes
+//! as two 8-lane halves) and `portable` (plain `mul_add` loops: the
+//! reference the tests compare every other path with, and the path for any
+//! layout the vector kernels do not take). [`crate::kernels`] picks one per
+//! thread: the fastest the CPU has, or the one `BATCHRL_KERNELS` names. A
+//! layer's bias and ReLU can ride on the product's last store
+//! ([`matmul_fused`]) instead of a second pass over the output. Weights stay
+//! in PyTorch's `[out, in]` layout.
+//!
+//! `f64` products (the gradient checks) go through the `gemm` crate 0.19,
+//! which is also the reference the bench's sgemm peak is measured with; no
+//! `f32` result depends on it. How the kernels were chosen and what they
+//! reach is in `docs/PERFORMANCE.md`.
 
 use std::any::TypeId;
 use std::cell::RefCell;
 
 use crate::Float;
+use crate::kernels::{KernelPath, kernel_path};
 
 /// A read-only strided view: element `(i, j)` is `data[i * rs + j * cs]`.
 #[derive(Clone, Copy)]
@@ -131,9 +137,14 @@ impl<'a, T> ViewMut<'a, T> {
     }
 }
 
-/// Name of the GEMM implementation, for reports.
-pub(crate) const BACKEND: &str =
-    "own AVX-512 f32 kernels (gemm 0.19 for f64 / fallback), no threads";
+/// The GEMM implementation and the CPU, for reports.
+pub(crate) fn backend() -> String {
+    format!(
+        "f32 kernels: {} on {} (gemm 0.19 for f64), no threads",
+        kernel_path(),
+        crate::kernels::cpu_model()
+    )
+}
 
 /// What happens to each output element after its last product term, in a
 /// fused pass: `c[i, j] = act(c[i, j] + bias[j])` with the same IEEE
@@ -207,7 +218,10 @@ impl PackedB {
     /// Packs `b` (reusing this buffer) for [`matmul_packed`]; whether it did.
     pub(crate) fn pack<T: Float>(&mut self, b: View<'_, T>) -> bool {
         self.shape = None;
-        if TypeId::of::<T>() != TypeId::of::<f32>() || !have_avx512() || b.rows == 0 {
+        if TypeId::of::<T>() != TypeId::of::<f32>()
+            || kernel_path() != KernelPath::Avx512
+            || b.rows == 0
+        {
             return false;
         }
         // SAFETY: `T` is `f32` (checked just above).
@@ -264,7 +278,7 @@ pub(crate) fn matmul_packed<T: Float>(
     accumulate: bool,
     epilogue: Option<Epilogue<'_, T>>,
 ) -> bool {
-    if let Some(shape) = packed.shape {
+    if let Some(shape) = packed.shape.filter(|_| kernel_path() == KernelPath::Avx512) {
         assert_eq!(shape, (b.rows, b.cols), "packed B has another shape");
         assert_eq!(a.cols, b.rows, "inner dimensions differ");
         assert_eq!((c.rows, c.cols), (a.rows, b.cols), "output shape differs");
@@ -355,9 +369,7 @@ fn matmul_with<T: Float>(
                 *(&raw const epilogue).cast::<Option<Epilogue<'_, f32>>>(),
             )
         };
-        if let Some(fused) = matmul_f32(c32, a32, b32, accumulate, force.flatten(), e32) {
-            return fused;
-        }
+        return matmul_f32(c32, a32, b32, accumulate, force.flatten(), e32);
     }
     gemm_crate(c, a, b, accumulate);
     epilogue.is_none()
@@ -462,19 +474,7 @@ fn lines(buf: &mut Vec<Line>, floats: usize) -> *mut f32 {
 /// Whether products of `T` run on this module's own f32 kernels, whose
 /// every summation order depends only on `k` (not on the row count).
 pub(crate) fn own_f32_kernels<T: Float>() -> bool {
-    TypeId::of::<T>() == TypeId::of::<f32>() && have_avx512()
-}
-
-/// Whether the AVX-512 kernels can run here (`std` caches the CPUID probe).
-fn have_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    TypeId::of::<T>() == TypeId::of::<f32>()
 }
 
 /// A raw strided f32 operand: element `(i, j)` at `ptr + i * rs + j * cs`.
@@ -501,9 +501,13 @@ impl Raw {
     }
 }
 
-/// `c (+)= a · b` for f32 on the AVX-512 kernels, with `epilogue` fused
-/// when the kernel can; `None` (nothing written) when the CPU or the layout
-/// is not supported, else whether the epilogue was applied.
+/// `c (+)= a · b` for f32 on the current thread's kernel path
+/// ([`crate::kernels::kernel_path`]), by the kernel [`choose`] picks (or
+/// `force`), with `epilogue` fused when the kernel can; whether the
+/// epilogue was applied. Every path gives the same bits: the kernel's order
+/// (broadcast or dot, see the module docs) is chosen from the shapes and
+/// layouts alone, and a layout a vector path does not take runs on the
+/// portable kernels, which have the same orders.
 fn matmul_f32(
     c: &mut ViewMut<'_, f32>,
     a: &View<'_, f32>,
@@ -511,10 +515,8 @@ fn matmul_f32(
     accumulate: bool,
     force: Option<Kernel>,
     epilogue: Option<Epilogue<'_, f32>>,
-) -> Option<bool> {
-    if !have_avx512() {
-        return None;
-    }
+) -> bool {
+    let path = kernel_path();
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let (mut ra, mut rb) = (
         Raw {
@@ -531,54 +533,158 @@ fn matmul_f32(
     let cptr = c.data.as_mut_ptr();
     let (mut m, mut n, mut crs, mut ccs) = (m, n, c.rs, c.cs);
     let kernel = force.unwrap_or_else(|| choose(m, k, n, &ra, &rb, crs, ccs));
+    let fma = KernelPath::Avx2.available() && !plain_portable();
     match kernel {
         Kernel::Dot | Kernel::DotT => {
             if kernel == Kernel::DotT {
                 (ra, rb) = (rb.t(), ra.t());
                 (m, n, crs, ccs) = (n, m, ccs, crs);
             }
-            if ra.cs != 1 || rb.rs != 1 {
-                return None;
+            let contiguous = ra.cs == 1 && rb.rs == 1;
+            // SAFETY (every arm): the path's CPU features are present
+            // (`kernel_path` only returns available paths); the views were
+            // bounds-checked for these shapes and strides, and `c` is a
+            // unique, self-disjoint borrow (see `matmul`).
+            unsafe {
+                match path {
+                    KernelPath::Avx512 if contiguous => {
+                        avx512::dot_gemm(m, k, n, ra, rb, cptr, crs, ccs, accumulate)
+                    }
+                    KernelPath::Avx2 if contiguous => {
+                        avx2::dot_gemm(m, k, n, ra, rb, cptr, crs, ccs, accumulate)
+                    }
+                    _ if fma => portable_fma_dot(m, k, n, ra, rb, cptr, (crs, ccs), accumulate),
+                    _ => portable::dot_gemm(m, k, n, ra, rb, cptr, (crs, ccs), accumulate),
+                }
             }
-            // SAFETY: AVX-512F is present; the views were bounds-checked for
-            // these shapes and strides, and `c` is a unique, self-disjoint
-            // borrow (see `matmul`).
-            unsafe { avx512::dot_gemm(m, k, n, ra, rb, cptr, crs, ccs, accumulate) };
-            Some(epilogue.is_none())
+            epilogue.is_none()
         }
         Kernel::Bcast | Kernel::BcastT => {
             if kernel == Kernel::BcastT {
                 (ra, rb) = (rb.t(), ra.t());
                 (m, n, crs, ccs) = (n, m, ccs, crs);
             }
-            if ccs != 1 && n > 1 {
-                return None;
-            }
             // The bias runs along the columns of `c`, so only the
             // untransposed product can fuse it.
-            let fuse = epilogue
-                .filter(|_| kernel == Kernel::Bcast)
-                .map(|e| avx512::Fused {
-                    bias: e.bias.as_ptr(),
-                    relu: e.relu,
-                });
-            // SAFETY: as above; the bias has `n` elements (`matmul_fused`).
+            let fuse = epilogue.filter(|_| kernel == Kernel::Bcast);
+            let rows_of_c = ccs == 1 || n == 1;
+            // SAFETY (every arm): as above; the bias has `n` elements
+            // (`matmul_fused`).
             unsafe {
-                avx512::bcast_gemm(
-                    m,
-                    k,
-                    n,
-                    ra,
-                    rb,
-                    cptr,
-                    crs,
-                    accumulate,
-                    fuse,
-                    std::ptr::null(),
-                )
-            };
-            Some(epilogue.is_none() || fuse.is_some())
+                match path {
+                    KernelPath::Avx512 if rows_of_c => avx512::bcast_gemm(
+                        m,
+                        k,
+                        n,
+                        ra,
+                        rb,
+                        cptr,
+                        crs,
+                        accumulate,
+                        fuse.map(|e| avx512::Fused {
+                            bias: e.bias.as_ptr(),
+                            relu: e.relu,
+                        }),
+                        std::ptr::null(),
+                    ),
+                    KernelPath::Avx2 if rows_of_c => avx2::bcast_gemm(
+                        m,
+                        k,
+                        n,
+                        ra,
+                        rb,
+                        cptr,
+                        crs,
+                        accumulate,
+                        fuse.map(|e| (e.bias.as_ptr(), e.relu)),
+                    ),
+                    _ => {
+                        let fuse = fuse.map(|e| (e.bias.as_ptr(), e.relu));
+                        if fma {
+                            portable_fma_bcast(m, k, n, ra, rb, cptr, (crs, ccs), accumulate, fuse)
+                        } else {
+                            portable::bcast_gemm(
+                                m,
+                                k,
+                                n,
+                                ra,
+                                rb,
+                                cptr,
+                                (crs, ccs),
+                                accumulate,
+                                fuse,
+                            )
+                        }
+                    }
+                }
+            }
+            epilogue.is_none() || fuse.is_some()
         }
+    }
+}
+
+#[cfg(test)]
+use tests::plain_portable;
+/// Whether the portable kernels run as compiled for any CPU even where the
+/// CPU has FMA (only tests ask).
+#[cfg(not(test))]
+fn plain_portable() -> bool {
+    false
+}
+
+/// [`portable::bcast_gemm`] with FMA as an instruction where the CPU has it
+/// (the same bits, see `portable`).
+///
+/// # Safety
+/// As [`portable::bcast_gemm`]; the CPU has AVX2 and FMA.
+#[allow(clippy::too_many_arguments)]
+unsafe fn portable_fma_bcast(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: Raw,
+    b: Raw,
+    c: *mut f32,
+    cs: (usize, usize),
+    accumulate: bool,
+    fused: Option<(*const f32, bool)>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: the caller's contract.
+    unsafe {
+        portable::bcast_gemm_fma(m, k, n, a, b, c, cs, accumulate, fused)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    // SAFETY: the caller's contract.
+    unsafe {
+        portable::bcast_gemm(m, k, n, a, b, c, cs, accumulate, fused)
+    }
+}
+
+/// [`portable::dot_gemm`] with FMA as an instruction where the CPU has it.
+///
+/// # Safety
+/// As [`portable::dot_gemm`]; the CPU has AVX2 and FMA.
+#[allow(clippy::too_many_arguments)]
+unsafe fn portable_fma_dot(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: Raw,
+    b: Raw,
+    c: *mut f32,
+    cs: (usize, usize),
+    accumulate: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: the caller's contract.
+    unsafe {
+        portable::dot_gemm_fma(m, k, n, a, b, c, cs, accumulate)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    // SAFETY: the caller's contract.
+    unsafe {
+        portable::dot_gemm(m, k, n, a, b, c, cs, accumulate)
     }
 }
 
@@ -596,12 +702,16 @@ enum Kernel {
     BcastT,
 }
 
+/// The kernel for a product: the dot order for an output narrower than a
+/// vector whose `A` rows and `B` columns are contiguous (the heads), the
+/// broadcast order otherwise. The order never depends on `m`, so a row's
+/// result is the same however many rows the product has (one state or a
+/// batch); `m` only picks between a kernel and its transpose, which sum in
+/// the same order.
 fn choose(m: usize, _k: usize, n: usize, a: &Raw, b: &Raw, crs: usize, ccs: usize) -> Kernel {
     let nt = a.cs == 1 && b.rs == 1;
-    if nt && n < 16 && n <= m {
-        Kernel::Dot
-    } else if nt && m < 16 {
-        Kernel::DotT
+    if nt && n < 16 {
+        if n <= m { Kernel::Dot } else { Kernel::DotT }
     } else if ccs == 1 || n == 1 {
         Kernel::Bcast
     } else if crs == 1 || m == 1 {
@@ -626,784 +736,10 @@ pub(crate) fn balanced(len: usize, parts: usize) -> impl Iterator<Item = (usize,
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx512 {
-    use super::{MR, NC, NC_T, NR, Raw, SCRATCH, a_whole_in_l2, balanced, lines, packed_panel};
-    use std::arch::x86_64::*;
-
-    /// `prefetchw`: fetch the cache line of `p` into L1 in the exclusive
-    /// state, ready to be written. A hint only: it never faults (any
-    /// address will do) and changes no value.
-    #[inline(always)]
-    fn prefetch_for_write(p: *const f32) {
-        // SAFETY: `prefetchw` reads and writes no memory or register
-        // visibly and cannot fault; every x86-64 CPU with AVX-512 has it.
-        unsafe {
-            std::arch::asm!(
-                "prefetchw [{0}]",
-                in(reg) p,
-                options(nostack, preserves_flags, readonly)
-            )
-        };
-    }
-
-    /// Lane mask of the first `n` (≤ 16) lanes.
-    #[inline(always)]
-    fn lanes(n: usize) -> __mmask16 {
-        if n >= 16 { 0xFFFF } else { (1u16 << n) - 1 }
-    }
-
-    /// `c[0..rows, 0..nr] (+)= Σ_p a[p] ⊗ b[p]` over `kc` steps: `rows`
-    /// (= `M`) scalars of `A` at `a + p * lda + r` (packed, or columns
-    /// contiguous), or with `AR` at `a + r * lda + p` (rows contiguous, read
-    /// in place); `NV` vectors of `B` at `b + p * ldb`, `C` rows at
-    /// `c + r * ldc`, `mask` the valid lanes of each column vector.
-    ///
-    /// # Safety
-    /// AVX-512F; every address above must be readable (`B` only in its
-    /// masked lanes) and the `C` tile writable.
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn bcast_kernel<const M: usize, const NV: usize, const AR: bool>(
-        kc: usize,
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        ldb: usize,
-        c: *mut f32,
-        ldc: usize,
-        mask: [__mmask16; 8],
-        load_c: bool,
-        fused: Option<Fused>,
-    ) {
-        let mut acc = [[_mm512_setzero_ps(); NV]; M];
-        // SAFETY (whole body): addresses as promised by the caller.
-        unsafe {
-            // The tile of `C` is written at the end, mostly to lines that
-            // left the caches since the last use of the buffer (an
-            // iteration ago): ask for them now, so the stores do not wait
-            // for them one by one (3–6 % on a BCQ iteration, measured).
-            // (Masked lanes may lie past the end of `C`: hence `wrapping_add`.)
-            for r in 0..M {
-                let row = c.wrapping_add(r * ldc);
-                for v in 0..NV {
-                    prefetch_for_write(row.wrapping_add(16 * v));
-                }
-                prefetch_for_write(row.wrapping_add(16 * NV - 1));
-            }
-            if load_c {
-                for (r, row) in acc.iter_mut().enumerate() {
-                    for (v, x) in row.iter_mut().enumerate() {
-                        *x = _mm512_maskz_loadu_ps(mask[v], c.add(r * ldc + 16 * v));
-                    }
-                }
-            }
-            // One step of `k`: the rank-1 update by `A[:, p]` and `B[p, :]`.
-            let step = |acc: &mut [[__m512; NV]; M], ap: *const f32, bp: *const f32| {
-                let mut bv = [_mm512_setzero_ps(); NV];
-                for (v, x) in bv.iter_mut().enumerate() {
-                    *x = _mm512_loadu_ps(bp.add(16 * v));
-                }
-                for (r, row) in acc.iter_mut().enumerate() {
-                    let av = _mm512_set1_ps(*ap.add(r));
-                    for (x, &bb) in row.iter_mut().zip(&bv) {
-                        *x = _mm512_fmadd_ps(av, bb, *x);
-                    }
-                }
-            };
-            // Two steps per trip of the loop: the kernel alone runs ~10 %
-            // faster in L1 than with one (measured). Each accumulator still
-            // sees `p = 0, 1, 2, …` in order, so the sums are the same, and
-            // they do not depend on where `A` is read from.
-            if AR {
-                steps_on_rows_in_place::<M, NV>(&mut acc, kc, a, lda, b, ldb);
-            } else {
-                let (mut ap, mut bp) = (a, b);
-                for _ in 0..kc / 2 {
-                    step(&mut acc, ap, bp);
-                    step(&mut acc, ap.add(lda), bp.add(ldb));
-                    ap = ap.add(2 * lda);
-                    bp = bp.add(2 * ldb);
-                }
-                if kc % 2 == 1 {
-                    step(&mut acc, ap, bp);
-                }
-            }
-            if let Some(f) = fused {
-                // The separate pass's operations: `x + bias`, then
-                // `max(x, 0)` with zero as the second operand (what the
-                // compiled `f32::max(x, 0.0)` is: zero for NaN and −0).
-                let bias: [__m512; NV] =
-                    std::array::from_fn(|v| _mm512_maskz_loadu_ps(mask[v], f.bias.add(16 * v)));
-                for row in acc.iter_mut() {
-                    for (x, &b) in row.iter_mut().zip(&bias) {
-                        *x = _mm512_add_ps(*x, b);
-                        if f.relu {
-                            *x = _mm512_max_ps(*x, _mm512_setzero_ps());
-                        }
-                    }
-                }
-            }
-            for (r, row) in acc.iter().enumerate() {
-                for (v, &x) in row.iter().enumerate() {
-                    _mm512_mask_storeu_ps(c.add(r * ldc + 16 * v), mask[v], x);
-                }
-            }
-        }
-    }
-
-    /// The `kc` steps of [`bcast_kernel`] with `A`'s rows read in place
-    /// (`A[r, p]` at `a + r * lda + p`), two steps per trip as there. Rows
-    /// `3j + t` are addressed as `base[j] + t · lda` (`t` = 0, 1, 2, a scale
-    /// of the addressing mode), and each scalar is broadcast straight from
-    /// memory by inline assembly: written with intrinsics, the compiler
-    /// hoisted the twelve broadcasts into registers it does not have
-    /// (spilling accumulators) and rebuilt the addresses every step, which
-    /// ran slower than packing `A` first.
-    ///
-    /// # Safety
-    /// AVX-512F; as [`bcast_kernel`].
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn steps_on_rows_in_place<const M: usize, const NV: usize>(
-        acc: &mut [[__m512; NV]; M],
-        kc: usize,
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        ldb: usize,
-    ) {
-        // `vbroadcastss` from `[base]`, or from `[base + stride · scale]`,
-        // plus a displacement; it only reads the addressed float (not
-        // `pure`, so the compiler keeps the broadcasts where they are).
-        macro_rules! broadcast {
-            ($base:expr, $d:literal) => {{
-                let r: __m512;
-                // SAFETY: the address is inside `A` (caller).
-                unsafe {
-                    std::arch::asm!(
-                        concat!("vbroadcastss {r}, dword ptr [{b}", $d, "]"),
-                        r = out(zmm_reg) r,
-                        b = in(reg) $base,
-                        options(nostack, readonly, preserves_flags)
-                    )
-                };
-                r
-            }};
-            ($base:expr, $stride:expr, $scale:literal, $d:literal) => {{
-                let r: __m512;
-                // SAFETY: as above.
-                unsafe {
-                    std::arch::asm!(
-                        concat!("vbroadcastss {r}, dword ptr [{b}+{l}*", $scale, $d, "]"),
-                        r = out(zmm_reg) r,
-                        b = in(reg) $base,
-                        l = in(reg) $stride,
-                        options(nostack, readonly, preserves_flags)
-                    )
-                };
-                r
-            }};
-        }
-        let stride = lda * 4;
-        // One step: `B[p, :]` at `bp`, `A[:, p]` at `base[..] + d` bytes.
-        macro_rules! step {
-            ($base:expr, $bp:expr, $d:literal) => {{
-                // SAFETY: `NV` vectors of `B` at `bp` (caller).
-                let bv: [__m512; NV] =
-                    std::array::from_fn(|v| unsafe { _mm512_loadu_ps($bp.add(16 * v)) });
-                macro_rules! row {
-                    ($r:literal, $av:expr) => {
-                        if $r < M {
-                            let av = $av;
-                            for (x, &y) in acc[$r].iter_mut().zip(&bv) {
-                                *x = _mm512_fmadd_ps(av, y, *x);
-                            }
-                        }
-                    };
-                }
-                row!(0, broadcast!($base[0], $d));
-                row!(1, broadcast!($base[0], stride, "1", $d));
-                row!(2, broadcast!($base[0], stride, "2", $d));
-                row!(3, broadcast!($base[1], $d));
-                row!(4, broadcast!($base[1], stride, "1", $d));
-                row!(5, broadcast!($base[1], stride, "2", $d));
-                row!(6, broadcast!($base[2], $d));
-                row!(7, broadcast!($base[2], stride, "1", $d));
-                row!(8, broadcast!($base[2], stride, "2", $d));
-                row!(9, broadcast!($base[3], $d));
-                row!(10, broadcast!($base[3], stride, "1", $d));
-                row!(11, broadcast!($base[3], stride, "2", $d));
-            }};
-        }
-        const { assert!(M <= 12, "rows 0..12 are spelled out above") };
-        // Rows past `M` are never read: their bases are never dereferenced.
-        let mut base: [*const f32; 4] = std::array::from_fn(|j| a.wrapping_add(3 * j * lda));
-        let mut bp = b;
-        for _ in 0..kc / 2 {
-            // SAFETY: step `p + 1` of `B` is inside it (caller).
-            let next = unsafe { bp.add(ldb) };
-            step!(base, bp, "");
-            step!(base, next, "+4");
-            for x in &mut base {
-                *x = x.wrapping_add(2);
-            }
-            // SAFETY: as above.
-            bp = unsafe { bp.add(2 * ldb) };
-        }
-        if kc % 2 == 1 {
-            step!(base, bp, "");
-        }
-    }
-
-    /// A fused epilogue as the kernels take it: the bias of the tile's
-    /// first column, and whether ReLU follows.
-    #[derive(Clone, Copy)]
-    pub(super) struct Fused {
-        pub bias: *const f32,
-        pub relu: bool,
-    }
-
-    /// Dispatches [`bcast_kernel`] on a runtime row count `1..=MR`.
-    ///
-    /// # Safety
-    /// As [`bcast_kernel`] with `M = rows`.
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn bcast_tile(
-        rows: usize,
-        nr: usize,
-        kc: usize,
-        a: *const f32,
-        a_rows: bool,
-        lda: usize,
-        b: *const f32,
-        ldb: usize,
-        c: *mut f32,
-        ldc: usize,
-        load_c: bool,
-        fused: Option<Fused>,
-    ) {
-        let mask = [lanes(nr), lanes(nr.saturating_sub(16)), 0, 0, 0, 0, 0, 0];
-        macro_rules! go {
-            ($($m:literal)*) => {
-                match (rows, nr > 16, a_rows) {
-                    $(
-                        // SAFETY: `rows == $m` and the caller's contract.
-                        ($m, true, false) => unsafe {
-                            bcast_kernel::<$m, 2, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
-                        },
-                        // SAFETY: as above.
-                        ($m, false, false) => unsafe {
-                            bcast_kernel::<$m, 1, false>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
-                        },
-                        // SAFETY: as above.
-                        ($m, true, true) => unsafe {
-                            bcast_kernel::<$m, 2, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
-                        },
-                        // SAFETY: as above.
-                        ($m, false, true) => unsafe {
-                            bcast_kernel::<$m, 1, true>(kc, a, lda, b, ldb, c, ldc, mask, load_c, fused)
-                        },
-                    )*
-                    _ => unreachable!("row block of {rows}"),
-                }
-            };
-        }
-        go!(1 2 3 4 5 6 7 8 9 10 11 12);
-    }
-
-    /// Packs rows `i0 .. i0 + rows` and depths `p0 .. p0 + kc` of `a` as
-    /// `dst[p * rows + r] = a[i0 + r, p0 + p]`: for an `A` whose rows and
-    /// columns are both strided, or whose columns are contiguous but far
-    /// apart (see `a_gathered` in [`bcast_gemm`]); one column of at most 16
-    /// rows is then one masked vector.
-    ///
-    /// # Safety
-    /// AVX-512F; the source elements readable, `dst` writable for
-    /// `kc * rows` floats.
-    #[target_feature(enable = "avx512f")]
-    unsafe fn pack_a(a: Raw, i0: usize, rows: usize, p0: usize, kc: usize, dst: *mut f32) {
-        // SAFETY (whole body): addresses as promised by the caller.
-        unsafe {
-            let src = a.ptr.add(i0 * a.rs + p0 * a.cs);
-            if a.rs == 1 && rows <= 16 {
-                let mask = lanes(rows);
-                for p in 0..kc {
-                    let x = _mm512_maskz_loadu_ps(mask, src.add(p * a.cs));
-                    _mm512_mask_storeu_ps(dst.add(p * rows), mask, x);
-                }
-                return;
-            }
-            for p in 0..kc {
-                for r in 0..rows {
-                    *dst.add(p * rows + r) = *src.add(r * a.rs + p * a.cs);
-                }
-            }
-        }
-    }
-
-    /// Packs columns `j0 .. j0 + nr` (≤ 32) and depths `p0 .. p0 + kc` of
-    /// `b` as `dst[p * 32 + j] = b[p0 + p, j0 + j]`, zero beyond `nr`.
-    ///
-    /// # Safety
-    /// AVX-512F; the source elements readable, `dst` writable for `kc * 32`
-    /// floats.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn pack_b(b: Raw, p0: usize, kc: usize, j0: usize, nr: usize, dst: *mut f32) {
-        // SAFETY (whole body): addresses as promised by the caller.
-        unsafe {
-            let src = b.ptr.add(p0 * b.rs + j0 * b.cs);
-            if b.cs == 1 {
-                let mask = [lanes(nr), lanes(nr.saturating_sub(16))];
-                for p in 0..kc {
-                    for (v, &mk) in mask.iter().enumerate() {
-                        let x = _mm512_maskz_loadu_ps(mk, src.add(p * b.rs + 16 * v));
-                        _mm512_store_ps(dst.add(p * NR + 16 * v), x);
-                    }
-                }
-            } else if b.rs == 1 {
-                // Columns contiguous in `p` (`B = Wᵀ`): transpose 16 × 16.
-                for h in 0..2 {
-                    let cols = nr.saturating_sub(16 * h).min(16);
-                    let base = src.add(16 * h * b.cs);
-                    let out = dst.add(16 * h);
-                    let mut p = 0;
-                    if cols == 16 {
-                        while p + 16 <= kc {
-                            let t = transpose16(std::array::from_fn(|j| {
-                                _mm512_loadu_ps(base.add(j * b.cs + p))
-                            }));
-                            for (q, &x) in t.iter().enumerate() {
-                                _mm512_store_ps(out.add((p + q) * NR), x);
-                            }
-                            p += 16;
-                        }
-                    }
-                    while p < kc {
-                        let w = (kc - p).min(16);
-                        let mut t = [_mm512_setzero_ps(); 16];
-                        for (j, x) in t.iter_mut().enumerate().take(cols) {
-                            *x = _mm512_maskz_loadu_ps(lanes(w), base.add(j * b.cs + p));
-                        }
-                        let t = transpose16(t);
-                        for (q, &x) in t.iter().enumerate().take(w) {
-                            _mm512_store_ps(out.add((p + q) * NR), x);
-                        }
-                        p += w;
-                    }
-                }
-            } else {
-                for p in 0..kc {
-                    for j in 0..NR {
-                        *dst.add(p * NR + j) = if j < nr {
-                            *src.add(p * b.rs + j * b.cs)
-                        } else {
-                            0.0
-                        };
-                    }
-                }
-            }
-        }
-    }
-
-    /// Transpose of a 16 × 16 block held as 16 row vectors.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn transpose16(r: [__m512; 16]) -> [__m512; 16] {
-        let t: [__m512d; 16] = std::array::from_fn(|i| {
-            let (x, y) = (r[i & !1], r[i | 1]);
-            _mm512_castps_pd(if i & 1 == 0 {
-                _mm512_unpacklo_ps(x, y)
-            } else {
-                _mm512_unpackhi_ps(x, y)
-            })
-        });
-        // t[4i + q] (q = 0..4) = lo(r0, r1), hi(r0, r1), lo(r2, r3), hi(r2, r3).
-        let r: [__m512; 16] = std::array::from_fn(|i| {
-            let (g, q) = (i & !3, i & 3);
-            let (x, y) = (t[g + (q >> 1)], t[g + 2 + (q >> 1)]);
-            _mm512_castpd_ps(if q & 1 == 0 {
-                _mm512_unpacklo_pd(x, y)
-            } else {
-                _mm512_unpackhi_pd(x, y)
-            })
-        });
-        // Lane `l` of `r[4i + q]` now holds column `4l + q` of rows 4i..4i+4.
-        let u: [__m512; 16] = std::array::from_fn(|i| {
-            let (q, s) = (i & 3, i >> 2);
-            let (x, y) = (r[q + 8 * (s >> 1)], r[q + 4 + 8 * (s >> 1)]);
-            if s & 1 == 0 {
-                _mm512_shuffle_f32x4::<0x44>(x, y)
-            } else {
-                _mm512_shuffle_f32x4::<0xEE>(x, y)
-            }
-        });
-        // u[q + 4s]: s = 0: lanes 0,1 of rows-groups 0,1; s = 1: lanes 2,3 of
-        // groups 0,1; s = 2, 3: the same for groups 2,3.
-        std::array::from_fn(|c| {
-            let (l, q) = (c >> 2, c & 3);
-            let (x, y) = (u[q + 4 * (l >> 1)], u[q + 4 * (2 + (l >> 1))]);
-            if l & 1 == 0 {
-                _mm512_shuffle_f32x4::<0x88>(x, y)
-            } else {
-                _mm512_shuffle_f32x4::<0xDD>(x, y)
-            }
-        })
-    }
-
-    /// `c (+)= a · b` with `c` row-major (`c[i * ldc + j]`, any `a`, `b`
-    /// strides), then `fused` on the last pass, BLIS-style: `A` is read in
-    /// place when its rows or its columns are contiguous (else packed, and
-    /// a weight gradient's far-apart columns packed block by block);
-    /// `k` runs in passes (of ≤ `KC`, or one, see [`super::passes`]) and
-    /// `n` in chunks, each (pass, chunk) block of `B` packed into 32-column
-    /// panels. When `A` is small and stays in L2 whole (and its columns are
-    /// not contiguous), each panel is packed just before use into one
-    /// buffer (in L1 when the pass is at most `KC` deep) and every row
-    /// block of `A` streams past it; else,
-    /// the block's panels stay in L2 and for every row block of ≤ `MR` rows
-    /// (sized evenly) the `A` block stays in L1 while the micro-kernel
-    /// streams the panels past it (all passes of one row block in a row
-    /// when the whole packed `B` fits in L2). Blocks are visited in the order `B` lies
-    /// in memory (chunks outer when `B`'s columns are contiguous, passes
-    /// outer otherwise). Every output element is `Σ_p` in order `p = 0, 1, …`
-    /// whatever the order of the tiles, so results depend only on the data.
-    ///
-    /// # Safety
-    /// AVX-512F; `a`, `b` readable and `c` writable (and self-disjoint) at
-    /// every element of their `m × k`, `k × n`, `m × n` shapes.
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn bcast_gemm(
-        m: usize,
-        k: usize,
-        n: usize,
-        a: Raw,
-        b: Raw,
-        c: *mut f32,
-        ldc: usize,
-        accumulate: bool,
-        fused: Option<Fused>,
-        prepacked: *const f32,
-    ) {
-        SCRATCH.with_borrow_mut(|s| {
-            // A small `A` stays in L2 whole (packed once if it must be); a
-            // large strided one is packed block by block.
-            let a_whole = a_whole_in_l2(m, k, &a);
-            let kpasses = super::passes(k, a_whole, b.transposed());
-            let kmax = k.div_ceil(kpasses);
-            // Columns of `A` contiguous: the kernel broadcasts from them in
-            // place ...
-            let a_direct = a.rs == 1 && m > 1;
-            // ... but when its columns lie a cache line or more apart (a
-            // weight gradient's `dyᵀ`) and each row block serves several
-            // panels, a step read in place touches a line of its own: the
-            // block is packed once and reused instead (the 750² `dW` 6 %
-            // faster, the same bits).
-            let a_gathered = a_direct && a.cs >= 16 && n > NR;
-            // Rows of `A` contiguous: the kernel broadcasts from them in place.
-            let a_rows = !a_direct && a.cs == 1;
-            // Chunks outer only while the whole of `A` stays in L2.
-            let nt = b.transposed() && k > 1 && (a_direct || m * k <= 1 << 17);
-            let ncmax = if nt { NC_T } else { NC };
-            let nchunks = n.div_ceil(ncmax);
-            let chunk = n.div_ceil(nchunks).next_multiple_of(NR);
-            let blocks = m.div_ceil(MR);
-            debug_assert!(
-                prepacked.is_null() || a_whole,
-                "B prepacked but A not whole in L2"
-            );
-            // A large `A` against a `B` whose every pass fits in L2 at once
-            // (1000 × 400 × 300): `B` is packed whole and each row block
-            // runs all its passes, so its stripe of `C` is reloaded from L1
-            // between passes instead of from L3 (`C` is 1.2 MB).
-            let rows_outer =
-                !a_direct && !a_whole && kpasses > 1 && nchunks == 1 && k * chunk <= 1 << 18;
-            let pb = lines(&mut s.b, if rows_outer { k } else { kmax } * chunk);
-            let pa = if a_gathered {
-                lines(&mut s.a, MR * kmax)
-            } else if a_direct || a_rows {
-                std::ptr::null_mut()
-            } else if a_whole {
-                let pa = lines(&mut s.a, m * k);
-                for (p0, kc) in balanced(k, kpasses) {
-                    for (i, rows) in balanced(m, blocks) {
-                        // SAFETY: in bounds of `a` (caller) and of the
-                        // scratch sized above.
-                        unsafe { pack_a(a, i, rows, p0, kc, pa.add(p0 * m + i * kc)) };
-                    }
-                }
-                pa
-            } else {
-                lines(&mut s.a, MR * kmax)
-            };
-            // The kernel's view of `A`'s row block `i .. i + rows`, depths
-            // `p0 .. p0 + kc`: its start and stride, read in place, from the
-            // whole packed `A`, or packed now into the block scratch.
-            let a_block = |i: usize, rows: usize, p0: usize, kc: usize| -> (*const f32, usize) {
-                // SAFETY: in bounds of `a` (caller) and of the scratch.
-                unsafe {
-                    if a_gathered {
-                        pack_a(a, i, rows, p0, kc, pa);
-                        (pa.cast_const(), rows)
-                    } else if a_direct {
-                        (a.ptr.add(i + p0 * a.cs), a.cs)
-                    } else if a_rows {
-                        (a.ptr.add(i * a.rs + p0), a.rs)
-                    } else if a_whole {
-                        (pa.add(p0 * m + i * kc).cast_const(), rows)
-                    } else {
-                        pack_a(a, i, rows, p0, kc, pa);
-                        (pa.cast_const(), rows)
-                    }
-                }
-            };
-            // One (pass, chunk) block.
-            let block = |p0: usize, kc: usize, j0: usize, nc: usize| {
-                let load_c = accumulate || p0 > 0;
-                // The epilogue goes with the last pass over `k`.
-                let fused_at = |j: usize| {
-                    fused.filter(|_| p0 + kc == k).map(|f| Fused {
-                        // SAFETY: `j < n`, inside the bias.
-                        bias: unsafe { f.bias.add(j) },
-                        relu: f.relu,
-                    })
-                };
-                if a_whole {
-                    // Panel outer, rows inner: the panel stays in L1 (or
-                    // close, in L2) and `A` streams past it, which moves 12 floats per step
-                    // from L2 instead of 32: 2–6 % faster at the 100-row
-                    // shapes (measured, `A` packed), a few % slower when `A`'s
-                    // columns are contiguous (so not then).
-                    for jj in (0..nc).step_by(NR) {
-                        let nr = (nc - jj).min(NR);
-                        let pb = if prepacked.is_null() {
-                            // SAFETY: in bounds of `b` (caller) and of the
-                            // scratch (one panel of `kmax × 32`).
-                            unsafe { pack_b(b, p0, kc, j0 + jj, nr, pb) };
-                            pb.cast_const()
-                        } else {
-                            let width = n.next_multiple_of(NR);
-                            // SAFETY: the caller's packed `B` holds this panel.
-                            unsafe { prepacked.add(packed_panel(p0, kc, j0 + jj, width)) }
-                        };
-                        for (i, rows) in balanced(m, blocks) {
-                            let (ap, lda) = a_block(i, rows, p0, kc);
-                            // SAFETY: the tile is inside `c`, the `A` block
-                            // inside `a` or the packed scratch, the panel
-                            // holds `kc × 32` floats.
-                            unsafe {
-                                bcast_tile(
-                                    rows,
-                                    nr,
-                                    kc,
-                                    ap,
-                                    a_rows,
-                                    lda,
-                                    pb,
-                                    NR,
-                                    c.add(i * ldc + j0 + jj),
-                                    ldc,
-                                    load_c,
-                                    fused_at(j0 + jj),
-                                )
-                            };
-                        }
-                    }
-                    return;
-                }
-                for (q, jj) in (0..nc).step_by(NR).enumerate() {
-                    // SAFETY: in bounds of `b` (caller) and of the scratch.
-                    unsafe { pack_b(b, p0, kc, j0 + jj, (nc - jj).min(NR), pb.add(q * kc * NR)) };
-                }
-                for (i, rows) in balanced(m, blocks) {
-                    let (ap, lda) = a_block(i, rows, p0, kc);
-                    for (q, jj) in (0..nc).step_by(NR).enumerate() {
-                        // SAFETY: the tile is inside `c`; the packed panel
-                        // holds `kc × 32` floats.
-                        unsafe {
-                            bcast_tile(
-                                rows,
-                                (nc - jj).min(NR),
-                                kc,
-                                ap,
-                                a_rows,
-                                lda,
-                                pb.add(q * kc * NR),
-                                NR,
-                                c.add(i * ldc + j0 + jj),
-                                ldc,
-                                load_c,
-                                fused_at(j0 + jj),
-                            )
-                        };
-                    }
-                }
-            };
-            let chunks = || (0..n).step_by(chunk).map(|j0| (j0, (n - j0).min(chunk)));
-            if rows_outer {
-                // Pass `p0` of `B` at `pb + p0 * chunk`, in 32-column panels.
-                for (p0, kc) in balanced(k, kpasses) {
-                    for (q, jj) in (0..n).step_by(NR).enumerate() {
-                        // SAFETY: in bounds of `b` (caller) and of the
-                        // scratch (`k × chunk` floats).
-                        unsafe {
-                            pack_b(
-                                b,
-                                p0,
-                                kc,
-                                jj,
-                                (n - jj).min(NR),
-                                pb.add(p0 * chunk + q * kc * NR),
-                            )
-                        };
-                    }
-                }
-                for (i, rows) in balanced(m, blocks) {
-                    for (p0, kc) in balanced(k, kpasses) {
-                        let (ap, lda) = a_block(i, rows, p0, kc);
-                        let last = p0 + kc == k;
-                        for (q, jj) in (0..n).step_by(NR).enumerate() {
-                            let fused = fused.filter(|_| last).map(|f| Fused {
-                                // SAFETY: `jj < n`, inside the bias.
-                                bias: unsafe { f.bias.add(jj) },
-                                relu: f.relu,
-                            });
-                            // SAFETY: the tile is inside `c`; the panel holds
-                            // `kc × 32` floats.
-                            unsafe {
-                                bcast_tile(
-                                    rows,
-                                    (n - jj).min(NR),
-                                    kc,
-                                    ap,
-                                    a_rows,
-                                    lda,
-                                    pb.add(p0 * chunk + q * kc * NR),
-                                    NR,
-                                    c.add(i * ldc + jj),
-                                    ldc,
-                                    accumulate || p0 > 0,
-                                    fused,
-                                )
-                            };
-                        }
-                    }
-                }
-            } else if nt {
-                // `B = Wᵀ`: a chunk of columns is a run of rows of `W`.
-                for (j0, nc) in chunks() {
-                    for (p0, kc) in balanced(k, kpasses) {
-                        block(p0, kc, j0, nc);
-                    }
-                }
-            } else {
-                for (p0, kc) in balanced(k, kpasses) {
-                    for (j0, nc) in chunks() {
-                        block(p0, kc, j0, nc);
-                    }
-                }
-            }
-        });
-    }
-
-    /// `c[0..M, 0..N] (+)= a · b` as dot products along `k`: `A` rows at
-    /// `a + r * lda`, `B` columns at `b + j * ldb`, both contiguous in `k`.
-    ///
-    /// # Safety
-    /// AVX-512F; those `M` rows and `N` columns readable for `k` floats, the
-    /// `C` elements writable.
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn dot_kernel<const M: usize, const N: usize>(
-        k: usize,
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        ldb: usize,
-        c: *mut f32,
-        rsc: usize,
-        csc: usize,
-        accumulate: bool,
-    ) {
-        let mut acc = [[_mm512_setzero_ps(); N]; M];
-        // SAFETY (whole body): addresses as promised by the caller.
-        unsafe {
-            let step = |p: usize, mk: __mmask16, acc: &mut [[__m512; N]; M]| {
-                let av: [__m512; M] =
-                    std::array::from_fn(|r| _mm512_maskz_loadu_ps(mk, a.add(r * lda + p)));
-                let bv: [__m512; N] =
-                    std::array::from_fn(|j| _mm512_maskz_loadu_ps(mk, b.add(j * ldb + p)));
-                for (row, &x) in acc.iter_mut().zip(&av) {
-                    for (s, &y) in row.iter_mut().zip(&bv) {
-                        *s = _mm512_fmadd_ps(x, y, *s);
-                    }
-                }
-            };
-            let full = k / 16 * 16;
-            let mut p = 0;
-            while p < full {
-                step(p, 0xFFFF, &mut acc);
-                p += 16;
-            }
-            if full < k {
-                step(full, lanes(k - full), &mut acc);
-            }
-            for (r, row) in acc.iter().enumerate() {
-                for (j, &x) in row.iter().enumerate() {
-                    let dst = c.add(r * rsc + j * csc);
-                    let s = _mm512_reduce_add_ps(x);
-                    *dst = if accumulate { *dst + s } else { s };
-                }
-            }
-        }
-    }
-
-    /// `c (+)= a · b` by [`dot_kernel`] tiles; `a.cs == 1`, `b.rs == 1`.
-    ///
-    /// # Safety
-    /// As [`bcast_gemm`], with `c` strided by `(rsc, csc)`.
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn dot_gemm(
-        m: usize,
-        k: usize,
-        n: usize,
-        a: Raw,
-        b: Raw,
-        c: *mut f32,
-        rsc: usize,
-        csc: usize,
-        accumulate: bool,
-    ) {
-        macro_rules! tile {
-            ($i:expr, $rows:expr, $j:expr, $cols:expr; $($mm:literal)*) => {{
-                let (i, j) = ($i, $j);
-                // SAFETY: the tile is inside the operands (caller).
-                let (ap, bp, cp) = unsafe {
-                    (a.ptr.add(i * a.rs), b.ptr.add(j * b.cs), c.add(i * rsc + j * csc))
-                };
-                match ($rows, $cols) {
-                    $(
-                        // SAFETY: a `rows × cols` tile inside the operands.
-                        ($mm, 1) => unsafe { dot_kernel::<$mm, 1>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
-                        ($mm, 2) => unsafe { dot_kernel::<$mm, 2>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
-                        ($mm, 3) => unsafe { dot_kernel::<$mm, 3>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
-                        ($mm, 4) => unsafe { dot_kernel::<$mm, 4>(k, ap, a.rs, bp, b.cs, cp, rsc, csc, accumulate) },
-                    )*
-                    _ => unreachable!(),
-                }
-            }};
-        }
-        for (j, cols) in balanced(n, n.div_ceil(4)) {
-            // Register budget: M·N accumulators + M rows + 1 column ≤ 32.
-            let mmax = [12, 9, 7, 5][cols - 1];
-            for (i, rows) in balanced(m, m.div_ceil(mmax)) {
-                tile!(i, rows, j, cols; 1 2 3 4 5 6 7 8 9 10 11 12);
-            }
-        }
-    }
-}
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+mod portable;
 
 #[cfg(not(target_arch = "x86_64"))]
 mod avx512 {
@@ -1451,9 +787,87 @@ mod avx512 {
     }
 }
 
+#[cfg(not(target_arch = "x86_64"))]
+mod avx2 {
+    use super::Raw;
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn bcast_gemm(
+        _: usize,
+        _: usize,
+        _: usize,
+        _: Raw,
+        _: Raw,
+        _: *mut f32,
+        _: usize,
+        _: bool,
+        _: Option<(*const f32, bool)>,
+    ) {
+        unreachable!("AVX2 is x86-64 only")
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn dot_gemm(
+        _: usize,
+        _: usize,
+        _: usize,
+        _: Raw,
+        _: Raw,
+        _: *mut f32,
+        _: usize,
+        _: usize,
+        _: bool,
+    ) {
+        unreachable!("AVX2 is x86-64 only")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::{available_paths, with_kernel_path};
+    use std::cell::Cell;
+
+    thread_local! {
+        static PLAIN: Cell<bool> = const { Cell::new(false) };
+    }
+
+    /// Whether the portable kernels run as compiled for any CPU (calling
+    /// `fmaf`) even where the CPU has FMA (tests of that build).
+    pub(super) fn plain_portable() -> bool {
+        PLAIN.get()
+    }
+
+    /// `f()` on every kernel path this CPU has (and, if `plain`, on the
+    /// portable kernels compiled for any CPU): asserts that all give the
+    /// bits of the portable path, and returns them.
+    pub(crate) fn every_path_same_bits(plain: bool, f: impl Fn() -> Vec<f32>) -> Vec<f32> {
+        let want = with_kernel_path(KernelPath::Portable, &f);
+        let mut runs: Vec<(String, Vec<f32>)> = available_paths()
+            .into_iter()
+            .filter(|&p| p != KernelPath::Portable)
+            .map(|p| (p.name().to_string(), with_kernel_path(p, &f)))
+            .collect();
+        if plain {
+            PLAIN.set(true);
+            runs.push((
+                "portable without FMA".into(),
+                with_kernel_path(KernelPath::Portable, &f),
+            ));
+            PLAIN.set(false);
+        }
+        for (name, got) in runs {
+            assert_eq!(got.len(), want.len());
+            let bad = (0..got.len()).find(|&i| got[i].to_bits() != want[i].to_bits());
+            assert!(
+                bad.is_none(),
+                "{name} differs from portable at {bad:?}: {:?} vs {:?}",
+                bad.map(|i| got[i]),
+                bad.map(|i| want[i])
+            );
+        }
+        want
+    }
 
     fn naive(m: usize, k: usize, n: usize, a: &[f64], b: &[f64]) -> Vec<f64> {
         let mut c = vec![0.0; m * n];
@@ -1568,7 +982,6 @@ mod tests {
             Some(Kernel::BcastT),
         ];
         let mut seed = 0;
-        let mut ran_fast = 0;
         for &(m, k, n) in &shapes {
             for layout in 0..8 {
                 let (at, bt, ct) = (layout & 1 != 0, layout & 2 != 0, layout & 4 != 0);
@@ -1576,36 +989,26 @@ mod tests {
                 let a = operand(m, k, at, seed);
                 let b = operand(k, n, bt, seed + 1000);
                 let c0 = operand(m, n, ct, seed + 2000);
-                for &kernel in &kernels {
-                    // The dot kernels need contiguous `A` rows and `B` columns.
-                    if matches!(kernel, Some(Kernel::Dot | Kernel::DotT))
-                        && !(a.cs == 1 && b.rs == 1)
-                    {
-                        continue;
-                    }
+                // Every kernel forced on the smaller shapes; the automatic
+                // choice on all (the large ones take it in production).
+                let big = m * k * n > 1 << 22;
+                for &kernel in kernels.iter().filter(|k| !big || k.is_none()) {
                     for accumulate in [false, true] {
-                        let mut c = c0.data.clone();
-                        let mut cv = ViewMut::new(&mut c, c0.offset, m, n, c0.rs, c0.cs);
-                        let ran = matmul_f32(
-                            &mut cv,
-                            &a.view(m, k),
-                            &b.view(k, n),
-                            accumulate,
-                            kernel,
-                            None,
-                        )
-                        .is_some();
-                        // Every layout here has a unit-stride output, which the
-                        // broadcast kernels (and the automatic choice) accept.
-                        assert!(
-                            ran || !have_avx512()
-                                || matches!(kernel, Some(Kernel::Bcast | Kernel::BcastT))
-                        );
-                        if !ran {
-                            continue;
-                        }
-                        ran_fast += 1;
-                        for i in 0..m {
+                        let c = every_path_same_bits(m * k * n <= 1 << 20, || {
+                            let mut c = c0.data.clone();
+                            let mut cv = ViewMut::new(&mut c, c0.offset, m, n, c0.rs, c0.cs);
+                            matmul_f32(
+                                &mut cv,
+                                &a.view(m, k),
+                                &b.view(k, n),
+                                accumulate,
+                                kernel,
+                                None,
+                            );
+                            c
+                        });
+                        // Every row of the small shapes, every 7th of the large.
+                        for i in (0..m).step_by(if big { 7 } else { 1 }) {
                             for j in 0..n {
                                 let (mut want, mut size) = (0.0f64, 0.0f64);
                                 for p in 0..k {
@@ -1651,10 +1054,6 @@ mod tests {
                 }
             }
         }
-        assert!(
-            ran_fast > 0 || !have_avx512(),
-            "the AVX-512 kernels never ran"
-        );
     }
 
     /// The fused bias and ReLU give the bits of the separate pass they
@@ -1663,6 +1062,12 @@ mod tests {
     /// without subnormals flushed, overwriting and accumulating.
     #[test]
     fn fused_epilogue_matches_the_separate_pass() {
+        for path in available_paths() {
+            with_kernel_path(path, fused_epilogue_on_the_current_path);
+        }
+    }
+
+    fn fused_epilogue_on_the_current_path() {
         let specials = [
             -0.0,
             0.0,
@@ -1733,10 +1138,7 @@ mod tests {
                             accumulate,
                             Epilogue { bias: &bias, relu },
                         );
-                        if !fused {
-                            assert!(!have_avx512() || m < 16, "{m}×{k}×{n}: not fused");
-                            continue;
-                        }
+                        assert!(fused, "{m}×{k}×{n}: not fused");
                         fused_runs += 1;
                         // Where two NaNs meet, which one's sign and payload
                         // survives depends on the operand order the compiler
@@ -1757,10 +1159,7 @@ mod tests {
                 }
             }
         }
-        assert!(
-            fused_runs >= 32 || !have_avx512(),
-            "fused {fused_runs} times"
-        );
+        assert!(fused_runs >= 32, "fused {fused_runs} times");
     }
 
     /// The broadcast kernel sums every output in the order `p = 0, 1, …`
@@ -1772,9 +1171,12 @@ mod tests {
     /// a bit.
     #[test]
     fn broadcast_kernel_sums_in_order_whatever_the_layout_of_a() {
-        if !have_avx512() {
-            return;
+        for path in available_paths() {
+            with_kernel_path(path, broadcast_order_on_the_current_path);
         }
+    }
+
+    fn broadcast_order_on_the_current_path() {
         let value =
             |i: usize, salt: usize| ((i * 2_654_435_761 + salt) % 1999) as f32 / 997.0 - 1.0;
         for m in (1..=12).chain([13, 25]) {
@@ -1795,7 +1197,7 @@ mod tests {
                     let a = View::new(&data, 0, m, k, rs, cs);
                     for accumulate in [false, true] {
                         let mut c = c0.clone();
-                        let ran = matmul_f32(
+                        matmul_f32(
                             &mut ViewMut::new(&mut c, 0, m, n, n, 1),
                             &a,
                             &View::new(&b, 0, k, n, n, 1),
@@ -1803,7 +1205,6 @@ mod tests {
                             Some(Kernel::Bcast),
                             None,
                         );
-                        assert!(ran.is_some());
                         for i in 0..m {
                             for j in 0..n {
                                 let mut want = if accumulate { c0[i * n + j] } else { 0.0 };
@@ -1819,6 +1220,62 @@ mod tests {
                             }
                         }
                     }
+                }
+            }
+        }
+    }
+
+    /// A row's result does not depend on the rows around it: the products
+    /// of the networks' layouts (forward `x · Wᵀ`, with and without the
+    /// fused epilogue, for wide and narrow outputs; backward `dy · W`) give
+    /// each row of a 100-row product the bits of the same row multiplied
+    /// alone or in a block of 13, on every path.
+    #[test]
+    fn a_row_gives_the_same_bits_whatever_the_row_count() {
+        for &(k, n) in &[(750, 750), (14, 400), (300, 3), (750, 1), (400, 20)] {
+            let a = operand(100, k, false, 71);
+            let w = operand(n, k, false, 72);
+            let bias: Vec<f32> = (0..n).map(|j| j as f32 * 0.01 - 0.2).collect();
+            for (transposed, fuse) in [(true, false), (true, true), (false, false)] {
+                // `B = Wᵀ` (k × n), or a row-major `k × n` matrix.
+                let b = if transposed {
+                    View::new(&w.data, w.offset, n, k, w.rs, 1).t()
+                } else {
+                    View::new(&w.data, w.offset, k, n, n, 1)
+                };
+                let rows = |i0: usize, m: usize| {
+                    every_path_same_bits(false, || {
+                        let mut c = vec![0.0f32; m * n];
+                        let av = View::new(&a.data, a.offset + i0 * a.rs, m, k, a.rs, 1);
+                        let cv = ViewMut::new(&mut c, 0, m, n, n, 1);
+                        if fuse {
+                            let e = Epilogue {
+                                bias: &bias,
+                                relu: true,
+                            };
+                            if !matmul_fused(cv, av, b, false, e) {
+                                for row in c.chunks_mut(n) {
+                                    row.iter_mut().zip(&bias).for_each(|(v, &b)| *v += b);
+                                    crate::Activation::Relu.forward(row);
+                                }
+                            }
+                        } else {
+                            matmul(cv, av, b, false);
+                        }
+                        c
+                    })
+                };
+                let all = rows(0, 100);
+                for (i0, m) in [(0, 1), (37, 1), (99, 1), (13, 13), (87, 13)] {
+                    let part = rows(i0, m);
+                    let same = part
+                        .iter()
+                        .zip(&all[i0 * n..(i0 + m) * n])
+                        .all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(
+                        same,
+                        "k {k} n {n} Wᵀ {transposed} fused {fuse}: rows {i0}..+{m}"
+                    );
                 }
             }
         }
@@ -1926,11 +1383,17 @@ mod perf {
             let mut best = [f64::INFINITY; 3];
             for _ in 0..reps {
                 #[cfg(target_arch = "x86_64")]
-                {
+                if KernelPath::Avx512.available() {
                     let iters = (flops / (2.0 * 24.0 * 16.0)) as usize;
                     let t = Instant::now();
-                    // SAFETY: AVX-512F on the test machine.
+                    // SAFETY: AVX-512F is present.
                     std::hint::black_box(unsafe { super::perf_kernel::probe(iters) });
+                    best[2] = best[2].min(t.elapsed().as_secs_f64());
+                } else if KernelPath::Avx2.available() {
+                    let iters = (flops / (2.0 * 12.0 * 8.0)) as usize;
+                    let t = Instant::now();
+                    // SAFETY: AVX2 and FMA are present.
+                    std::hint::black_box(unsafe { super::perf_kernel::probe_avx2(iters) });
                     best[2] = best[2].min(t.elapsed().as_secs_f64());
                 }
                 for (which, force) in [None, Some(None)].into_iter().enumerate() {
@@ -1980,5 +1443,25 @@ mod perf_kernel {
             s = _mm512_add_ps(s, x);
         }
         _mm512_reduce_add_ps(s)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn probe_avx2(iters: usize) -> f32 {
+        let mut acc = [_mm256_set1_ps(1.0); 12];
+        let (b0, b1) = (_mm256_set1_ps(0.999), _mm256_set1_ps(1e-7));
+        for _ in 0..iters {
+            for x in acc.iter_mut() {
+                *x = _mm256_fmadd_ps(*x, b0, b1);
+            }
+            std::hint::black_box(());
+        }
+        let mut s = _mm256_setzero_ps();
+        for x in acc {
+            s = _mm256_add_ps(s, x);
+        }
+        let mut out = [0.0f32; 8];
+        // SAFETY: `out` holds eight floats.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), s) };
+        out.iter().sum()
     }
 }

@@ -54,13 +54,18 @@ pub fn polyak_update<T: Float>(
     let keep = T::from_f64(1.0 - tau);
     for i in 0..source.num_tensors() {
         let (dst, _) = target.tensor_mut(i);
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked just above.
-            unsafe { blend_avx512(dst, source.tensor(i), tau_t, keep) };
-            continue;
+        match crate::kernels::kernel_path() {
+            // SAFETY: the path's CPU features are present (`kernel_path`
+            // only returns available paths).
+            #[cfg(target_arch = "x86_64")]
+            crate::KernelPath::Avx512 => unsafe {
+                blend_avx512(dst, source.tensor(i), tau_t, keep)
+            },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            crate::KernelPath::Avx2 => unsafe { blend_avx2(dst, source.tensor(i), tau_t, keep) },
+            _ => blend(dst, source.tensor(i), tau_t, keep),
         }
-        blend(dst, source.tensor(i), tau_t, keep);
     }
 }
 
@@ -80,6 +85,16 @@ fn blend<T: Float>(dst: &mut [T], src: &[T], tau: T, keep: T) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn blend_avx512<T: Float>(dst: &mut [T], src: &[T], tau: T, keep: T) {
+    blend(dst, src, tau, keep);
+}
+
+/// [`blend`] compiled for AVX2 (8 lanes).
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn blend_avx2<T: Float>(dst: &mut [T], src: &[T], tau: T, keep: T) {
     blend(dst, src, tau, keep);
 }
 

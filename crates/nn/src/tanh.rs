@@ -27,7 +27,7 @@
 /// loop).
 pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) -> bool {
     #[cfg(target_arch = "x86_64")]
-    if replica_agrees() {
+    if crate::kernels::kernel_path() == crate::KernelPath::Avx512 && replica_agrees() {
         // SAFETY: `replica_agrees` found AVX-512F.
         unsafe { avx512::tanh_slice(x, scale) };
         return true;

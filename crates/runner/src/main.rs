@@ -23,7 +23,14 @@ use clap::{Args, Parser, Subcommand};
 
 /// Offline ("batch") reinforcement learning on MuJoCo: BCQ and its baselines.
 #[derive(Parser)]
-#[command(name = "batchrl", version, about, propagate_version = true)]
+#[command(
+    name = "batchrl",
+    version,
+    about,
+    propagate_version = true,
+    after_help = "Environment: BATCHRL_KERNELS=avx512|avx2|portable pins the f32 kernel path \
+                  (default: the fastest this CPU has; every path gives the same numbers)."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -110,6 +117,12 @@ fn main() -> ExitCode {
         .format_timestamp(None)
         .init();
     let cli = Cli::parse();
+    // A kernel path pinned by `BATCHRL_KERNELS` that this CPU lacks (or no
+    // path's name) is bad input, refused before any work.
+    if let Err(e) = nn::KernelPath::from_env() {
+        eprintln!("batchrl: {e}");
+        return ExitCode::from(2);
+    }
     // `batch info` and `batch export` are listings; `batch SPEC` generates.
     let works = matches!(
         cli.command,
