@@ -1,9 +1,9 @@
 //! DDPG as the paper uses it (supplementary §G; Lillicrap et al. 2015): the
 //! behavioural agent of every batch and an offline baseline.
 
+use detmath::StandardNormal;
 use nn::{Activation, Checkpoint, Matrix, MlpBuilder};
 use rand::RngExt;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{

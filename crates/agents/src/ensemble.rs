@@ -93,7 +93,10 @@ pub(crate) fn ensemble_std_grad<T: Float>(q: &[Matrix<T>], grad: &mut [Matrix<T>
         let mean = q.iter().map(|q| q.get(r, 0).to_f64()).sum::<f64>() / n as f64;
         let var = q
             .iter()
-            .map(|q| (q.get(r, 0).to_f64() - mean).powi(2))
+            .map(|q| {
+                let d = q.get(r, 0).to_f64() - mean;
+                d * d
+            })
             .sum::<f64>()
             / (n - 1) as f64;
         let sigma = var.sqrt();

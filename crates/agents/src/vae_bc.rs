@@ -212,8 +212,8 @@ mod tests {
     use crate::agent::Transitions;
     use crate::bench::random_transitions;
     use crate::testutil::{self, DIMS};
+    use detmath::StandardNormal;
     use rand::{RngExt, SeedableRng};
-    use rand_distr::StandardNormal;
 
     fn small() -> VaeBcConfig {
         VaeBcConfig {

@@ -5,10 +5,10 @@
 use std::path::{Path, PathBuf};
 
 use agents::{Agent, AgentRng, Ddpg, Dims};
+use detmath::StandardNormal;
 use mjenv::VecEnv;
 use nn::{Checkpoint, Matrix};
 use rand::{RngExt, SeedableRng};
-use rand_distr::StandardNormal;
 
 use crate::GenError;
 use crate::buffer::ReplayBuffer;

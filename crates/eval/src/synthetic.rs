@@ -106,7 +106,7 @@ pub fn write_synthetic_results(dir: &Path) -> Result<SyntheticResults, LogError>
                     let skill = 1.0 + 0.08 * noise(&key, 3);
                     for it in (0..=stop).step_by(2500) {
                         let t = it as f64;
-                        let learn = 1.0 - (-t / 40_000.0).exp();
+                        let learn = 1.0 - libm::exp(-t / 40_000.0);
                         let (q, v) = match (agent, batch) {
                             ("bcq", _) => (
                                 v_true * learn * (1.05 + 0.05 * noise(&key, it + 7)),
@@ -117,7 +117,7 @@ pub fn write_synthetic_results(dir: &Path) -> Result<SyntheticResults, LogError>
                                 0.4 * v_true * learn * skill,
                             ),
                             _ => (
-                                v_true * (t / (30_000.0 * skill)).exp_m1() * 0.5,
+                                v_true * libm::expm1(t / (30_000.0 * skill)) * 0.5,
                                 0.02 * v_true * (1.0 + noise(&key, it + 5)),
                             ),
                         };
@@ -139,8 +139,9 @@ pub fn write_synthetic_results(dir: &Path) -> Result<SyntheticResults, LogError>
                             .map(|e| mean_ret + 0.05 * mean_ret.abs() * noise(&key, it * 10 + e))
                             .collect();
                         let mean = returns.iter().sum::<f64>() / 10.0;
-                        let std =
-                            (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / 10.0).sqrt();
+                        let std = (returns.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>()
+                            / 10.0)
+                            .sqrt();
                         log.log(&EvalReturn {
                             iteration: it,
                             mean,

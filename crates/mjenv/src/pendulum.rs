@@ -61,7 +61,7 @@ impl Pendulum {
 
     fn observe(&mut self) {
         let th = self.theta[0];
-        self.obs = [th.cos(), th.sin(), self.theta_dot[0]];
+        self.obs = [libm::cos(th), libm::sin(th), self.theta_dot[0]];
     }
 }
 
@@ -105,9 +105,10 @@ impl Env for Pendulum {
         }
         let (th, thdot) = (self.theta[0], self.theta_dot[0]);
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
-        let cost = angle_normalize(th).powi(2) + 0.1 * thdot * thdot + 0.001 * u * u;
+        let norm = angle_normalize(th);
+        let cost = norm * norm + 0.1 * thdot * thdot + 0.001 * u * u;
         let new_thdot = thdot
-            + (-3.0 * G / (2.0 * L) * (th + std::f64::consts::PI).sin() + 3.0 / (M * L * L) * u)
+            + (-3.0 * G / (2.0 * L) * libm::sin(th + std::f64::consts::PI) + 3.0 / (M * L * L) * u)
                 * DT;
         self.theta = [th + new_thdot * DT];
         self.theta_dot = [new_thdot.clamp(-MAX_SPEED, MAX_SPEED)];

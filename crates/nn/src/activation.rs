@@ -122,4 +122,33 @@ mod tests {
         check(Activation::ScaledTanh(0.05));
         check(Activation::ScaledTanh(-3.0));
     }
+
+    /// `tanh` is `libm`'s, in `f32` on every path and in `f64`, on every
+    /// 65 537th `f32` bit pattern (every branch, both signs).
+    #[test]
+    fn tanh_is_libms() {
+        let same = |x: f64, y: f64| x.to_bits() == y.to_bits() || x.is_nan() && y.is_nan();
+        let xs: Vec<f32> = (0..1u32 << 16)
+            .map(|i| f32::from_bits(i.wrapping_mul(65_537)))
+            .collect();
+        for scale in [None, Some(0.75f32)] {
+            let act = scale.map_or(Activation::Tanh, |s| Activation::ScaledTanh(s.into()));
+            let mut y = xs.clone();
+            act.forward(&mut y);
+            for (&x, &y) in xs.iter().zip(&y) {
+                let want = scale.map_or(1.0, |s| s) * libm::tanhf(x);
+                assert!(
+                    same(y.into(), want.into()),
+                    "{act:?}({x:e}): {y:e}, not {want:e}"
+                );
+            }
+            let xs: Vec<f64> = xs.iter().map(|&x| f64::from(x) * 1.37).collect();
+            let mut y = xs.clone();
+            act.forward(&mut y);
+            for (&x, &y) in xs.iter().zip(&y) {
+                let want = scale.map_or(1.0, f64::from) * libm::tanh(x);
+                assert!(same(y, want), "{act:?}({x:e}): {y:e}, not {want:e}");
+            }
+        }
+    }
 }

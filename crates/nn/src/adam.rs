@@ -136,8 +136,8 @@ impl<T: Float> Adam<T> {
         self.step += 1;
         let c = &self.config;
         let t = self.step as f64;
-        let step_size = T::from_f64(c.lr / (1.0 - c.beta1.powf(t)));
-        let bc2_sqrt = T::from_f64((1.0 - c.beta2.powf(t)).sqrt());
+        let step_size = T::from_f64(c.lr / (1.0 - libm::pow(c.beta1, t)));
+        let bc2_sqrt = T::from_f64((1.0 - libm::pow(c.beta2, t)).sqrt());
         let (b1c, b2, b2c) = (
             T::from_f64(1.0 - c.beta1),
             T::from_f64(c.beta2),
@@ -435,7 +435,7 @@ mod tests {
 
     /// `√(1 − β₂ᵗ)` in `f32`, as [`Adam::step`] computes it.
     fn bias_correction(beta2: f64, t: f64) -> f32 {
-        (1.0 - beta2.powf(t)).sqrt() as f32
+        (1.0 - libm::pow(beta2, t)).sqrt() as f32
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -532,7 +532,7 @@ mod tests {
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&t1), bits(&t2));
         assert_eq!((bits(&m1), bits(&v1)), (bits(&m2), bits(&v2)));
-        let unit = |t: f64| (1.0 - 0.999f64.powf(t)).sqrt() as f32 == 1.0;
+        let unit = |t: f64| (1.0 - libm::pow(0.999, t)).sqrt() as f32 == 1.0;
         assert!(!unit(16_000.0) && unit(17_000.0));
     }
 

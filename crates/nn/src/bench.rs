@@ -315,7 +315,8 @@ impl PeakSampler {
 
     /// Floating-point operations of one product.
     pub fn flops(&self) -> f64 {
-        2.0 * (self.n as f64).powi(3)
+        let n = self.n as f64;
+        2.0 * n * n * n
     }
 
     /// Seconds of one product, through this crate's kernels or (`reference`)

@@ -36,9 +36,10 @@ pub trait Float:
     fn from_f64(x: f64) -> Self;
     /// This value widened (or kept) as `f64`.
     fn to_f64(self) -> f64;
-    /// Hyperbolic tangent.
+    /// Hyperbolic tangent (`libm`'s: the same bits on every CPU and C
+    /// library).
     fn tanh(self) -> Self;
-    /// Exponential.
+    /// Exponential (`libm`'s).
     fn exp(self) -> Self;
     /// Square root.
     fn sqrt(self) -> Self;
@@ -53,7 +54,7 @@ pub trait Float:
 }
 
 macro_rules! impl_float {
-    ($t:ty, $dtype:expr) => {
+    ($t:ty, $dtype:expr, $tanh:path, $exp:path) => {
         impl Float for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -70,11 +71,11 @@ macro_rules! impl_float {
             }
             #[inline]
             fn tanh(self) -> Self {
-                <$t>::tanh(self)
+                $tanh(self)
             }
             #[inline]
             fn exp(self) -> Self {
-                <$t>::exp(self)
+                $exp(self)
             }
             #[inline]
             fn sqrt(self) -> Self {
@@ -100,5 +101,5 @@ macro_rules! impl_float {
     };
 }
 
-impl_float!(f32, safetensors::Dtype::F32);
-impl_float!(f64, safetensors::Dtype::F64);
+impl_float!(f32, safetensors::Dtype::F32, libm::tanhf, libm::expf);
+impl_float!(f64, safetensors::Dtype::F64, libm::tanh, libm::exp);

@@ -1,28 +1,32 @@
-//! `tanh` over `f32` slices sixteen lanes at a time, with the bits of the C
-//! library's scalar `tanhf`.
+//! `tanh` over `f32` slices sixteen lanes at a time, with the bits of the
+//! scalar `libm::tanhf` that [`Float::tanh`](crate::Float::tanh) calls.
 //!
 //! glibc's `tanhf` (and the `expm1f` it calls) is fdlibm's, unchanged from
-//! 1995 through glibc 2.36 (this project's machine): a few exact-argument
-//! branches around one rational approximation, all in plain `float`
-//! operations (no fused multiply-add). [`tanh16`] performs that same
-//! sequence of IEEE operations on every lane, computing each branch and
-//! selecting per lane, so each lane gets the scalar function's bits — under
-//! any MXCSR mode, since both run the same operations in it. It is used
-//! only after a check at first use that it agrees with the C library on a
-//! spread of inputs covering every branch ([`replica_agrees`]); elsewhere
-//! the scalar function runs. Every one of the 2³² inputs, in both MXCSR
-//! modes, gives the C library's bits (`tanh_every_input`, an ignored test
-//! of about a minute). A policy head calls `tanh` once per action
-//! coordinate: 600 values per BC iteration at HalfCheetah's sizes took
-//! 8.1–9.1 µs through the C library and take 1.8 µs here; BCQ's heads on
-//! the 1000 repeated next states take 13 000 a step.
+//! 1995 through glibc 2.36: a few exact-argument branches around one
+//! rational approximation, all in plain `float` operations (no fused
+//! multiply-add). [`tanh16`] performs that same sequence of IEEE operations
+//! on every lane, computing each branch and selecting per lane, so each
+//! lane gets that function's bits — under any MXCSR mode, since both run
+//! the same operations in it (every one of the 2³² inputs in both modes
+//! matched glibc 2.36). It is used only after a check at first use that it
+//! agrees with `libm::tanhf` on a spread of inputs covering every branch
+//! ([`replica_agrees`]); elsewhere the scalar function runs. `libm`'s
+//! `tanhf` is musl's, not fdlibm's: it differs from glibc 2.36's on
+//! 17 054 876 of the 2³² inputs (by up to 3 ulp), 538 of them among the
+//! check's 131 132, so at present the check fails and the scalar function
+//! runs (`tanh_every_input`, an ignored test of about a minute, compares
+//! all 2³² inputs where the replica does run). A policy head calls `tanh`
+//! once per action coordinate: 600 values per BC iteration at
+//! HalfCheetah's sizes took 8.1–9.1 µs through the C library and take
+//! 1.8 µs through the replica; BCQ's heads on the 1000 repeated next states
+//! take 13 000 a step.
 //!
 //! The constants are fdlibm's (Copyright (C) 1993 by Sun Microsystems, Inc.:
 //! "Permission to use, copy, modify, and distribute this software is freely
 //! granted, provided that this notice is preserved.").
 
 /// `tanh` of every element of `x`, in place, with the bits of
-/// [`f32::tanh`] (`scale · tanh` with `scale`), if the vector replica can
+/// `libm::tanhf` (`scale · tanh` with `scale`), if the vector replica can
 /// run here; whether it ran (else `x` is unchanged, for the caller's scalar
 /// loop).
 pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) -> bool {
@@ -36,7 +40,7 @@ pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) -> bool {
     false
 }
 
-/// Whether the CPU has AVX-512F and [`avx512::tanh16`] gives the C library's
+/// Whether the CPU has AVX-512F and [`avx512::tanh16`] gives `libm::tanhf`'s
 /// bits on a spread of about 2¹⁷ inputs (every 65 537th bit pattern, which
 /// crosses every branch of `tanhf` and `expm1f`, the branch edges and their
 /// neighbours, each with both signs); checked once per process (~2 ms).
@@ -80,7 +84,7 @@ pub(crate) fn replica_agrees() -> bool {
         inputs
             .iter()
             .zip(&ours)
-            .all(|(x, y)| x.tanh().to_bits() == y.to_bits())
+            .all(|(x, y)| libm::tanhf(*x).to_bits() == y.to_bits())
     })
 }
 
@@ -286,7 +290,7 @@ mod tests {
     }
 
     /// The inputs `start, start + step, …` (as bit patterns) where the
-    /// vector `tanh` and the C library's differ.
+    /// vector `tanh` and `libm::tanhf` differ.
     fn mismatches(start: u64, step: u64, count: u64) -> Vec<u32> {
         let mut bad = Vec::new();
         let mut chunk = Vec::with_capacity(4096);
@@ -301,7 +305,7 @@ mod tests {
             // SAFETY: the callers check for AVX-512F.
             unsafe { avx512::tanh_slice(&mut ours, None) };
             for (x, y) in chunk.iter().zip(&ours) {
-                if x.tanh().to_bits() != y.to_bits() {
+                if libm::tanhf(*x).to_bits() != y.to_bits() {
                     bad.push(x.to_bits());
                 }
             }
@@ -309,38 +313,21 @@ mod tests {
         bad
     }
 
-    /// The glibc this replica is of (the scalar function it must match).
-    fn glibc_2_36() -> bool {
-        #[cfg(target_env = "gnu")]
-        {
-            unsafe extern "C" {
-                fn gnu_get_libc_version() -> *const std::ffi::c_char;
-            }
-            // SAFETY: glibc returns a static NUL-terminated string.
-            let v = unsafe { std::ffi::CStr::from_ptr(gnu_get_libc_version()) };
-            v.to_bytes() == b"2.36"
-        }
-        #[cfg(not(target_env = "gnu"))]
-        false
-    }
-
+    /// Where the CPU has AVX-512F (else it skips): the replica runs only if
+    /// it agrees with `libm::tanhf` at first use, and then has its bits on
+    /// about a million inputs and every one around the branch edges.
     #[test]
-    fn vector_tanh_has_the_c_librarys_bits() {
+    fn vector_tanh_has_libms_bits() {
         if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: no AVX-512F");
             return;
         }
-        if glibc_2_36() {
-            assert!(
-                replica_agrees(),
-                "the replica of glibc 2.36's tanhf disagrees with it"
-            );
-        }
         if !replica_agrees() {
-            // Another C library: the scalar function runs (checked below).
+            // The replica (of fdlibm's tanhf) disagrees: the scalar runs.
             let mut x = [0.3f32, -2.0, 30.0];
             assert!(!tanh_in_place(&mut x, None));
             crate::Activation::Tanh.forward(&mut x);
-            assert_eq!(x, [0.3f32.tanh(), (-2.0f32).tanh(), 30.0f32.tanh()]);
+            assert_eq!(x, [0.3f32, -2.0, 30.0].map(libm::tanhf));
             return;
         }
         for ftz_daz in [false, true] {
@@ -373,7 +360,7 @@ mod tests {
         // The scaled head, through the activation: `s · tanh(x)`, the same
         // product.
         let mut x: Vec<f32> = (0..37).map(|k| k as f32 * 0.173 - 3.0).collect();
-        let want: Vec<f32> = x.iter().map(|v| 0.75 * v.tanh()).collect();
+        let want: Vec<f32> = x.iter().map(|&v| 0.75 * libm::tanhf(v)).collect();
         crate::Activation::ScaledTanh(0.75).forward(&mut x);
         assert_eq!(x, want);
     }

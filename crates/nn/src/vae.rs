@@ -1,8 +1,8 @@
 //! BCQ's conditional VAE (SPEC.md §3): encoder `[s,a] → (μ, log σ)`,
 //! reparameterised latent, decoder `[s,z] → max_action·tanh(·)`.
 
+use detmath::StandardNormal;
 use rand::{Rng, RngExt};
-use rand_distr::StandardNormal;
 
 use crate::loss::{gaussian_kl, mse_grad};
 use crate::mlp::ArchitectureError;

@@ -25,7 +25,7 @@ pub enum Kernel {
 impl Kernel {
     /// `φ(x)`.
     pub fn phi(self, x: f64) -> f64 {
-        self.log_phi(x).exp()
+        libm::exp(self.log_phi(x))
     }
 
     /// `ln φ(x)` (−∞ outside the box), so that normalised Gaussian weights
@@ -182,7 +182,7 @@ impl Kbrl {
         }
         let mut w: Weights = log_k
             .into_iter()
-            .map(|(j, l)| (j, (l - max).exp()))
+            .map(|(j, l)| (j, libm::exp(l - max)))
             .filter(|&(_, k)| k > 0.0)
             .collect();
         let total: f64 = w.iter().map(|&(_, k)| k).sum();
@@ -414,7 +414,7 @@ mod tests {
             (q(&kbrl, 1, 0).unwrap() - 2.0).abs() < 1e-12,
             "equidistant: equal weights"
         );
-        let k: f64 = (-0.5 * (2.0 / tau) * (2.0 / tau)).exp();
+        let k = libm::exp(-0.5 * (2.0 / tau) * (2.0 / tau));
         let expected = (1.0 * 1.0 + 3.0 * k) / (1.0 + k);
         assert!((q(&kbrl, 0, 0).unwrap() - expected).abs() < 1e-12);
         let boxed = Kbrl::new(

@@ -118,7 +118,7 @@ impl TdState {
         self.visits[i] += 1;
         let alpha = match self.config.learning_rate {
             LearningRate::Constant(alpha) => alpha,
-            LearningRate::Visits { exponent } => (self.visits[i] as f64).powf(-exponent),
+            LearningRate::Visits { exponent } => libm::pow(self.visits[i] as f64, -exponent),
         };
         let target = t.reward
             + if t.terminal {

@@ -1,9 +1,9 @@
 //! HalfCheetah-v1 (SPEC.md §1): a planar cheetah rewarded for forward speed.
 
+use detmath::StandardNormal;
 use mujoco_rs::prelude::MjModel;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 
 use super::{MujocoTask, add_uniform, squared_norm};
 use crate::mujoco_env::Data;

@@ -70,10 +70,10 @@ impl MujocoTask for Reacher {
 
     fn observe(&self, data: &Data, obs: &mut [f64]) {
         let (qpos, qvel) = (data.qpos(), data.qvel());
-        obs[0] = qpos[0].cos();
-        obs[1] = qpos[1].cos();
-        obs[2] = qpos[0].sin();
-        obs[3] = qpos[1].sin();
+        obs[0] = libm::cos(qpos[0]);
+        obs[1] = libm::cos(qpos[1]);
+        obs[2] = libm::sin(qpos[0]);
+        obs[3] = libm::sin(qpos[1]);
         obs[4] = qpos[2];
         obs[5] = qpos[3];
         obs[6] = qvel[0];
