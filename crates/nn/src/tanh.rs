@@ -1,28 +1,144 @@
-//! `tanh` over `f32` slices sixteen lanes at a time, with the bits of the C
-//! library's scalar `tanhf`.
+//! `tanh` for `f32`: [`tanhf`], fdlibm's `tanhf` (and the `expm1f` it
+//! calls) ported to Rust, and a replica of it sixteen lanes at a time on
+//! AVX-512.
 //!
-//! glibc's `tanhf` (and the `expm1f` it calls) is fdlibm's, unchanged from
-//! 1995 through glibc 2.36 (this project's machine): a few exact-argument
-//! branches around one rational approximation, all in plain `float`
-//! operations (no fused multiply-add). [`tanh16`] performs that same
+//! fdlibm's `tanhf` is a few exact-argument branches around one rational
+//! approximation, all in plain `float` operations (no fused multiply-add),
+//! so [`tanhf`] gives the same bits on every CPU and under any MXCSR mode;
+//! it is also glibc's `tanhf` from 1995 through glibc 2.36, whose bits it
+//! has on every one of the 2³² inputs (`tanhf_every_input`, an ignored
+//! test; a sample runs in `make test` where the C library is glibc 2.36).
+//! Later glibc versions (2.41's correctly rounded `tanhf`) and other
+//! libraries (musl's, `libm`'s) round differently, which is why the
+//! networks do not call the C library's. [`tanh16`] performs the same
 //! sequence of IEEE operations on every lane, computing each branch and
-//! selecting per lane, so each lane gets the scalar function's bits — under
-//! any MXCSR mode, since both run the same operations in it. It is used
-//! only after a check at first use that it agrees with the C library on a
-//! spread of inputs covering every branch ([`replica_agrees`]); elsewhere
-//! the scalar function runs. Every one of the 2³² inputs, in both MXCSR
-//! modes, gives the C library's bits (`tanh_every_input`, an ignored test
-//! of about a minute). A policy head calls `tanh` once per action
-//! coordinate: 600 values per BC iteration at HalfCheetah's sizes took
-//! 8.1–9.1 µs through the C library and take 1.8 µs here; BCQ's heads on
-//! the 1000 repeated next states take 13 000 a step.
+//! selecting per lane, so each lane gets [`tanhf`]'s bits (checked at first
+//! use on a spread of inputs covering every branch, [`replica_agrees`]).
+//! A policy head calls `tanh` once per action coordinate: 600 values per BC
+//! iteration at HalfCheetah's sizes take 8.1–9.1 µs one by one and 1.8 µs
+//! through the replica; BCQ's heads on the 1000 repeated next states take
+//! 13 000 a step.
 //!
 //! The constants are fdlibm's (Copyright (C) 1993 by Sun Microsystems, Inc.:
 //! "Permission to use, copy, modify, and distribute this software is freely
 //! granted, provided that this notice is preserved.").
 
+/// fdlibm's `ln 2` split in two (`HI` exact in the products below), `1/ln 2`,
+/// and the scaled coefficients of `expm1f`'s rational approximation, as
+/// their bit patterns.
+const LN2_HI: f32 = f32::from_bits(0x3f31_7180);
+const LN2_LO: f32 = f32::from_bits(0x3717_f7d1);
+const INV_LN2: f32 = f32::from_bits(0x3fb8_aa3b);
+const Q: [f32; 5] = [
+    f32::from_bits(0xbd08_8889),
+    f32::from_bits(0x3ad0_0d01),
+    f32::from_bits(0xb8a6_70cd),
+    f32::from_bits(0x3686_7e54),
+    f32::from_bits(0xb457_edbb),
+];
+
+/// fdlibm's `tanhf` (`s_tanhf.c`): `tanh(x)` with the same bits on every
+/// CPU.
+pub(crate) fn tanhf(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let ix = bits & 0x7fff_ffff;
+    let negative = bits >> 31 != 0;
+    if ix >= 0x7f80_0000 {
+        // ±∞ → ±1, NaN → NaN.
+        return if negative {
+            1.0 / x - 1.0
+        } else {
+            1.0 / x + 1.0
+        };
+    }
+    let z = if ix < 0x41b0_0000 {
+        // |x| < 22.
+        if ix == 0 {
+            return x;
+        }
+        if ix < 0x2400_0000 {
+            // |x| < 2⁻⁵⁵.
+            return x * (1.0 + x);
+        }
+        let abs = f32::from_bits(ix);
+        if ix >= 0x3f80_0000 {
+            let t = expm1f(2.0 * abs);
+            1.0 - 2.0 / (t + 2.0)
+        } else {
+            let t = expm1f(-2.0 * abs);
+            -t / (t + 2.0)
+        }
+    } else {
+        // |x| ≥ 22: ±1, inexact.
+        1.0 - 1.0e-30
+    };
+    if negative { -z } else { z }
+}
+
+/// fdlibm's `expm1f` (`s_expm1f.c`) on the arguments [`tanhf`] passes it
+/// (`2⁻⁵⁴ ≤ |y| < 44`, negative ones above −2, so neither its overflow nor
+/// its `−1` branch is reached).
+fn expm1f(y: f32) -> f32 {
+    let bits = y.to_bits();
+    let hy = bits & 0x7fff_ffff;
+    let negative = bits >> 31 != 0;
+    debug_assert!(hy < 0x4230_0000 && (!negative || hy < 0x4000_0000));
+    // Argument reduction for |y| > ln2 / 2: y = k·ln2 + (hi − lo).
+    let (x, c, k) = if hy > 0x3eb1_7218 {
+        let (hi, lo, k) = if hy < 0x3f85_1592 {
+            if negative {
+                (y + LN2_HI, -LN2_LO, -1)
+            } else {
+                (y - LN2_HI, LN2_LO, 1)
+            }
+        } else {
+            let k = (INV_LN2 * y + if negative { -0.5 } else { 0.5 }) as i32;
+            let t = k as f32;
+            (y - t * LN2_HI, t * LN2_LO, k)
+        };
+        let x = hi - lo;
+        (x, (hi - x) - lo, k)
+    } else if hy < 0x3300_0000 {
+        // |y| < 2⁻²⁵: y itself.
+        return y;
+    } else {
+        (y, 0.0, 0)
+    };
+    let hfx = 0.5 * x;
+    let hxs = x * hfx;
+    let r1 = 1.0 + hxs * (Q[0] + hxs * (Q[1] + hxs * (Q[2] + hxs * (Q[3] + hxs * Q[4]))));
+    let t = 3.0 - r1 * hfx;
+    let e = hxs * ((r1 - t) / (6.0 - x * t));
+    if k == 0 {
+        return x - (x * e - hxs);
+    }
+    let e = (x * (e - c) - c) - hxs;
+    if k == -1 {
+        return 0.5 * (x - e) - 0.5;
+    }
+    if k == 1 {
+        return if x < -0.25 {
+            -2.0 * (e - (x + 0.5))
+        } else {
+            1.0 + 2.0 * (x - e)
+        };
+    }
+    // `v · 2^k` by adding `k` to the exponent field.
+    let scale = |v: f32| f32::from_bits(v.to_bits().wrapping_add((k as u32) << 23));
+    if k <= -2 || k > 56 {
+        return scale(1.0 - (e - x)) - 1.0;
+    }
+    if k < 23 {
+        let one_minus = f32::from_bits(0x3f80_0000 - (0x0100_0000 >> k));
+        scale(one_minus - (e - x))
+    } else {
+        let two_to_minus_k = f32::from_bits(((0x7f - k) as u32) << 23);
+        scale((x - (e + two_to_minus_k)) + 1.0)
+    }
+}
+
 /// `tanh` of every element of `x`, in place, with the bits of
-/// [`f32::tanh`] (`scale · tanh` with `scale`), if the vector replica can
+/// [`tanhf`] (`scale · tanh` with `scale`), if the vector replica can
 /// run here; whether it ran (else `x` is unchanged, for the caller's scalar
 /// loop).
 pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) -> bool {
@@ -36,7 +152,7 @@ pub(crate) fn tanh_in_place(x: &mut [f32], scale: Option<f32>) -> bool {
     false
 }
 
-/// Whether the CPU has AVX-512F and [`avx512::tanh16`] gives the C library's
+/// Whether the CPU has AVX-512F and [`avx512::tanh16`] gives [`tanhf`]'s
 /// bits on a spread of about 2¹⁷ inputs (every 65 537th bit pattern, which
 /// crosses every branch of `tanhf` and `expm1f`, the branch edges and their
 /// neighbours, each with both signs); checked once per process (~2 ms).
@@ -80,7 +196,7 @@ pub(crate) fn replica_agrees() -> bool {
         inputs
             .iter()
             .zip(&ours)
-            .all(|(x, y)| x.tanh().to_bits() == y.to_bits())
+            .all(|(x, y)| tanhf(*x).to_bits() == y.to_bits())
     })
 }
 
@@ -285,9 +401,15 @@ mod tests {
         }
     }
 
-    /// The inputs `start, start + step, …` (as bit patterns) where the
-    /// vector `tanh` and the C library's differ.
-    fn mismatches(start: u64, step: u64, count: u64) -> Vec<u32> {
+    /// The inputs `start, start + step, …` (as bit patterns) where `f`
+    /// (applied to chunks in place) and `want` differ.
+    fn mismatches_of(
+        start: u64,
+        step: u64,
+        count: u64,
+        f: impl Fn(&mut [f32]),
+        want: impl Fn(f32) -> f32,
+    ) -> Vec<u32> {
         let mut bad = Vec::new();
         let mut chunk = Vec::with_capacity(4096);
         let mut k = 0;
@@ -298,10 +420,9 @@ mod tests {
                 k += 1;
             }
             let mut ours = chunk.clone();
-            // SAFETY: the callers check for AVX-512F.
-            unsafe { avx512::tanh_slice(&mut ours, None) };
+            f(&mut ours);
             for (x, y) in chunk.iter().zip(&ours) {
-                if x.tanh().to_bits() != y.to_bits() {
+                if want(*x).to_bits() != y.to_bits() && !(y.is_nan() && want(*x).is_nan()) {
                     bad.push(x.to_bits());
                 }
             }
@@ -309,7 +430,40 @@ mod tests {
         bad
     }
 
-    /// The glibc this replica is of (the scalar function it must match).
+    /// Where the vector replica and [`tanhf`] differ.
+    fn mismatches(start: u64, step: u64, count: u64) -> Vec<u32> {
+        mismatches_of(
+            start,
+            step,
+            count,
+            // SAFETY: the callers check for AVX-512F.
+            |x| unsafe { avx512::tanh_slice(x, None) },
+            tanhf,
+        )
+    }
+
+    /// Every 4099th bit pattern (about a million, both signs), every
+    /// pattern around the branch edges, and the first 2¹⁶, through `check`.
+    fn sample(check: impl Fn(u64, u64, u64) -> Vec<u32>) -> Vec<u32> {
+        let mut bad = check(0, 4099, (1u64 << 32) / 4099);
+        for edge in [
+            0x2400_0000u64,
+            0x3f80_0000,
+            0x41b0_0000,
+            0x7f80_0000,
+            0x3e31_7218,
+            0x3f05_1592,
+            0x3d80_0000,
+        ] {
+            for sign in [0, 0x8000_0000u64] {
+                bad.extend(check((edge | sign) - 2048, 1, 4096));
+            }
+        }
+        bad.extend(check(0, 1, 1 << 16));
+        bad
+    }
+
+    /// Whether the C library is glibc 2.36, whose `tanhf` is fdlibm's.
     fn glibc_2_36() -> bool {
         #[cfg(target_env = "gnu")]
         {
@@ -324,44 +478,71 @@ mod tests {
         false
     }
 
+    /// [`tanhf`] is fdlibm's: where the C library is glibc 2.36 (else it
+    /// skips), it has that `tanhf`'s bits on the sample, in both MXCSR
+    /// modes; and on a few hand values everywhere.
     #[test]
-    fn vector_tanh_has_the_c_librarys_bits() {
-        if !std::arch::is_x86_feature_detected!("avx512f") {
+    fn scalar_tanhf_is_fdlibms() {
+        assert_eq!(tanhf(0.0).to_bits(), 0);
+        assert_eq!(tanhf(-0.0).to_bits(), (-0.0f32).to_bits());
+        assert_eq!(tanhf(f32::INFINITY), 1.0);
+        assert_eq!(tanhf(f32::NEG_INFINITY), -1.0);
+        assert!(tanhf(f32::NAN).is_nan());
+        assert_eq!(tanhf(30.0), 1.0);
+        assert_eq!(tanhf(1e-30), 1e-30);
+        for (x, want) in [
+            (0.5f32, 0.462_117_16f32),
+            (1.0, 0.761_594_2),
+            (-3.0, -0.995_054_7),
+        ] {
+            assert!((tanhf(x) - want).abs() <= 2.0 * f32::EPSILON, "{x}");
+        }
+        if !glibc_2_36() {
+            eprintln!("skipped the comparison: the C library is not glibc 2.36");
             return;
         }
-        if glibc_2_36() {
-            assert!(
-                replica_agrees(),
-                "the replica of glibc 2.36's tanhf disagrees with it"
-            );
-        }
-        if !replica_agrees() {
-            // Another C library: the scalar function runs (checked below).
-            let mut x = [0.3f32, -2.0, 30.0];
-            assert!(!tanh_in_place(&mut x, None));
-            crate::Activation::Tanh.forward(&mut x);
-            assert_eq!(x, [0.3f32.tanh(), (-2.0f32).tanh(), 30.0f32.tanh()]);
-            return;
-        }
+        let scalar = |x: &mut [f32]| x.iter_mut().for_each(|v| *v = tanhf(*v));
         for ftz_daz in [false, true] {
             with_mxcsr(ftz_daz, || {
-                // Every 4099th bit pattern (about a million, both signs),
-                // and every pattern around the branch edges.
-                let mut bad = mismatches(0, 4099, (1u64 << 32) / 4099);
-                for edge in [
-                    0x2400_0000u64,
-                    0x3f80_0000,
-                    0x41b0_0000,
-                    0x7f80_0000,
-                    0x3e31_7218,
-                    0x3f05_1592,
-                    0x3d80_0000,
-                ] {
-                    for sign in [0, 0x8000_0000u64] {
-                        bad.extend(mismatches((edge | sign) - 2048, 1, 4096));
-                    }
-                }
-                bad.extend(mismatches(0, 1, 1 << 16));
+                let bad = sample(|a, b, c| mismatches_of(a, b, c, scalar, f32::tanh));
+                assert!(
+                    bad.is_empty(),
+                    "ftz/daz {ftz_daz}: {} inputs differ from glibc 2.36, e.g. {:#010x}",
+                    bad.len(),
+                    bad[0]
+                );
+            });
+        }
+    }
+
+    /// All 2³² inputs of [`tanhf`] against glibc 2.36's, in both MXCSR
+    /// modes: `cargo test -p nn --release tanhf_every_input -- --ignored`.
+    #[test]
+    #[ignore]
+    fn tanhf_every_input() {
+        assert!(glibc_2_36(), "needs glibc 2.36 as the reference");
+        let scalar = |x: &mut [f32]| x.iter_mut().for_each(|v| *v = tanhf(*v));
+        for ftz_daz in [false, true] {
+            with_mxcsr(ftz_daz, || {
+                let bad = mismatches_of(0, 1, 1 << 32, scalar, f32::tanh);
+                assert!(bad.is_empty(), "ftz/daz {ftz_daz}: {} differ", bad.len());
+            });
+        }
+    }
+
+    /// Where the CPU has AVX-512F (else it skips): the replica agrees with
+    /// [`tanhf`] at first use, and has its bits on the sample in both MXCSR
+    /// modes, directly and through the activations.
+    #[test]
+    fn vector_tanh_has_the_scalar_bits() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: no AVX-512F");
+            return;
+        }
+        assert!(replica_agrees(), "the replica of fdlibm's tanhf disagrees");
+        for ftz_daz in [false, true] {
+            with_mxcsr(ftz_daz, || {
+                let bad = sample(mismatches);
                 assert!(
                     bad.is_empty(),
                     "ftz/daz {ftz_daz}: {} inputs differ, e.g. {:#010x}",
@@ -373,17 +554,19 @@ mod tests {
         // The scaled head, through the activation: `s · tanh(x)`, the same
         // product.
         let mut x: Vec<f32> = (0..37).map(|k| k as f32 * 0.173 - 3.0).collect();
-        let want: Vec<f32> = x.iter().map(|v| 0.75 * v.tanh()).collect();
-        crate::Activation::ScaledTanh(0.75).forward(&mut x);
+        let want: Vec<f32> = x.iter().map(|&v| 0.75 * tanhf(v)).collect();
+        crate::with_kernel_path(crate::KernelPath::Avx512, || {
+            crate::Activation::ScaledTanh(0.75).forward(&mut x)
+        });
         assert_eq!(x, want);
     }
 
-    /// All 2³² inputs, in both MXCSR modes (about two minutes):
-    /// `cargo test -p nn --release tanh_every_input -- --ignored`.
+    /// All 2³² inputs of the replica, in both MXCSR modes (about two
+    /// minutes): `cargo test -p nn --release tanh_every_input -- --ignored`.
     #[test]
     #[ignore]
     fn tanh_every_input() {
-        if !std::arch::is_x86_feature_detected!("avx512f") || !replica_agrees() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
             return;
         }
         for ftz_daz in [false, true] {
