@@ -1,7 +1,15 @@
 //! `agents`: the [`Agent`] trait and one file per algorithm of the paper:
 //! BCQ, DDPG, discretised DQN, BC, VAE-BC, uncertainty ensembles, and the
 //! tabular BCQL, batch Q-learning and KBRL. Every agent has a typed `Config`
-//! whose defaults are SPEC.md §3's values, and is deterministic given its seed.
+//! whose defaults are the paper's values, and is deterministic given its seed.
+//!
+//! In batchrl's stack (`runner` → `eval` → `batch-gen` → `agents` → `nn`)
+//! it sits on `nn` and knows nothing of envs or files: an agent trains on a
+//! sampler of transitions, acts on a matrix of observations and saves to a
+//! checkpoint. [`AgentConfig`] is the registry specs name agents through,
+//! and `bench` times every agent (`bench agent`). A new agent is a file with
+//! a `Config` and an [`Agent`] impl, plus a variant of [`AgentConfig`] and
+//! its name in [`AGENT_NAMES`] (see docs/ARCHITECTURE.md).
 //!
 //! [`tabular`] holds the tabular part: BCQL (Algorithm 1), plain batch
 //! Q-learning and KBRL on finite MDPs, and the report of `batchrl toy`.

@@ -1,6 +1,14 @@
 //! `batch-gen`: the replay buffer and its file format, behavioural training,
-//! and the batch types of the paper (SPEC.md §4): final buffer, concurrent,
-//! imitation, imperfect demonstrations, random.
+//! and the batch types of the paper: final buffer, concurrent, imitation,
+//! imperfect demonstrations, random.
+//!
+//! In batchrl's stack (`runner` → `eval` → `batch-gen` → `agents` → `nn`)
+//! it is where agents meet the tasks of `mjenv`: it trains behavioural DDPG
+//! agents on them and collects their transitions into batch files, which
+//! `eval` trains offline agents on. It knows nothing of evaluation or specs.
+//! A new batch type is a variant of [`BatchKind`] with its name in
+//! [`BATCH_KINDS`] and its generation in [`Cache::generate`] (see
+//! docs/ARCHITECTURE.md).
 //!
 //! A batch is named by the hash of everything that determines it (the model
 //! file's bytes included) and cached: [`Cache::generate`] reuses a batch that

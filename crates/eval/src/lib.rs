@@ -1,6 +1,15 @@
 //! `eval`: returns, value estimates and Monte Carlo true values as the paper
 //! measures them; MCAP run logs; `inspect` tables and paper-style figures.
 //!
+//! In batchrl's stack (`runner` → `eval` → `batch-gen` → `agents` → `nn`,
+//! with `mjenv` beside) it runs one run cell: an agent trained on a batch,
+//! evaluated by the protocol, logged to MCAP and checkpointed, resumable
+//! with exactly the metrics of an uninterrupted run. It then reads the logs
+//! back into `summary.md` and the figures. It knows nothing of specs or
+//! scheduling. A new channel is a [`mcap_log::Payload`] type listed in
+//! [`mcap_log::channel_specs`], read into [`RunRecord`] and logged from
+//! `run` (see docs/ARCHITECTURE.md).
+//!
 //! - [`mcap_log`]: [`RunLog`] writes one run's MCAP log (JSON messages with
 //!   a JSON Schema per channel, `log_time` in ns, per-channel sequences, the
 //!   iteration in every payload, the `run` metadata record from a

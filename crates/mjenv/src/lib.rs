@@ -8,6 +8,13 @@
 //! replays bit for bit. [`VecEnv`] steps many instances side by side for
 //! batched evaluation. The crate knows nothing of learning.
 //!
+//! In batchrl's stack (`runner` → `eval` → `batch-gen` → `agents` → `nn`)
+//! it stands beside the learning crates: `batch-gen` steps it to collect
+//! batches and `eval` to evaluate agents. It owns the `Env` trait, the tasks
+//! over `models/*.xml` (MuJoCo through mujoco-rs), Pendulum-v0, `VecEnv` and
+//! `bench env`. A new task is a [`MujocoTask`] under `tasks/`, its name in
+//! [`TASK_NAMES`] and a branch of [`make_many`] (see docs/ARCHITECTURE.md).
+//!
 //! ```no_run
 //! use mjenv::{make, Env};
 //! let mut env = make("Hopper-v1").unwrap();

@@ -8,6 +8,13 @@
 //! Everything is generic over [`Float`] (`f32` for training, `f64` for
 //! gradient checks) and initialised from an explicitly seeded RNG.
 //!
+//! The bottom of batchrl's stack (`runner` → `eval` → `batch-gen` →
+//! `agents` → `nn`): it depends on no other crate of the workspace. It also
+//! owns the one f32 matrix product everything is built on, with its kernel
+//! paths (AVX-512, AVX2 + FMA, portable Rust; `BATCHRL_KERNELS` pins one),
+//! which all give the same bits, and the `bench nn` figures ([`bench`]).
+//! docs/PERFORMANCE.md describes the kernels and how they are measured.
+//!
 //! One critic step of DDPG (`Q(s,a)` with the action entering at the second
 //! layer, MSE to a target `y`):
 //!

@@ -1,6 +1,13 @@
 //! `batchrl`: the command line of batchrl. Thin glue over the library crates:
 //! it parses arguments, calls them, prints tables and maps errors to exit codes
 //! (0 success, 1 run failure, 2 bad input).
+//!
+//! The top of batchrl's stack (`runner` → `eval` → `batch-gen` → `agents` →
+//! `nn`, with `mjenv` beside). It owns the experiment spec and its scales
+//! (`spec`), the expansion of a spec into behavioural, batch and run cells
+//! with their files (`cells`), the local scheduler with lock files, shards
+//! and the Slurm script (`sweep`, `run_cmd`), and the progress bars; the
+//! numerics all live below it (see docs/ARCHITECTURE.md).
 
 mod batch_cmd;
 mod bench_cmd;
