@@ -95,8 +95,9 @@ pub fn fmt_num(x: f64) -> String {
 }
 
 /// The report on one run log: status, channels with message counts, time
-/// and iteration span, the run config, last and best return, last value
-/// estimate vs last true value.
+/// and iteration span, the run config, last and best return (the best
+/// after iteration 0, as in `summary.md`), last value estimate vs last true
+/// value.
 pub fn inspect_file(path: &Path) -> Result<String, LogError> {
     Ok(describe_record(&RunLogReader::open(path)?))
 }
@@ -189,18 +190,25 @@ pub fn describe_record(r: &RunRecord) -> String {
             let _ = writeln!(s, "last return: none");
         }
     }
+    // As in summary.md: the untrained policy (iteration 0) is the same
+    // whatever the batch, so it is not a candidate.
     let best = r
         .eval_return
         .iter()
-        .filter(|e| e.mean.is_finite())
+        .filter(|e| e.iteration > 0 && e.mean.is_finite())
         .max_by(|a, b| a.mean.total_cmp(&b.mean));
-    if let Some(e) = best {
-        let _ = writeln!(
-            s,
-            "best return: {} at iteration {}",
-            fmt_num(e.mean),
-            e.iteration
-        );
+    match best {
+        Some(e) => {
+            let _ = writeln!(
+                s,
+                "best return (after iteration 0): {} at iteration {}",
+                fmt_num(e.mean),
+                e.iteration
+            );
+        }
+        None => {
+            let _ = writeln!(s, "best return (after iteration 0): none");
+        }
     }
     match (r.value_estimate.last(), r.true_value.last()) {
         (None, None) => {
@@ -327,6 +335,31 @@ mod tests {
         assert_eq!(
             format_utc(1_709_210_096_789_000_000),
             "2024-02-29 12:34:56.789 UTC"
+        );
+    }
+
+    #[test]
+    fn a_files_best_return_leaves_out_the_untrained_policy() {
+        let eval = |iteration, mean| crate::mcap_log::EvalReturn {
+            iteration,
+            mean,
+            std: 0.0,
+            returns: vec![mean],
+        };
+        let mut r = RunRecord {
+            eval_return: vec![eval(0, 1000.5), eval(5000, 80.0), eval(10_000, 60.0)],
+            ..RunRecord::default()
+        };
+        let report = describe_record(&r);
+        assert!(
+            report.contains("best return (after iteration 0): 80.0 at iteration 5000"),
+            "{report}"
+        );
+        r.eval_return.truncate(1);
+        let report = describe_record(&r);
+        assert!(
+            report.contains("best return (after iteration 0): none"),
+            "{report}"
         );
     }
 

@@ -228,7 +228,7 @@ fn inspect_reports_one_file_and_says_when_it_is_unfinished() {
         "iterations: 0 .. 150000",
         "\"value_every\": 2500",
         "last return:",
-        "best return:",
+        "best return (after iteration 0):",
         "last value estimate:",
         "last true value:",
         "time span: ",
