@@ -63,10 +63,14 @@ impl fmt::Display for AgentBenchReport {
         )?;
         writeln!(
             f,
-            "GFLOP/iter: the products this code computes; ref: those of the authors' PyTorch \
-             code (sfujim/BCQ) for the same iteration, whose autograd also takes gradients \
-             nothing reads (DESIGN.md's ≈ 3.25 for BCQ, ≈ 0.28 for DDPG), and the peak's share \
-             at that count"
+            "GFLOP/iter: the products this code computes. ref GFLOP: those of the authors' \
+             PyTorch code (sfujim/BCQ) for the same iteration, whose autograd also takes \
+             gradients nothing reads (≈ 3.25 for BCQ, ≈ 0.28 for DDPG)"
+        )?;
+        writeln!(
+            f,
+            "ref %: iter/s × ref GFLOP / peak, the share of the peak the authors' code would \
+             need to match this row's speed; it can pass 100%, as this code skips those products"
         )?;
         writeln!(
             f,
