@@ -534,6 +534,17 @@ fn matmul_f32(
     let (mut m, mut n, mut crs, mut ccs) = (m, n, c.rs, c.cs);
     let kernel = force.unwrap_or_else(|| choose(m, k, n, &ra, &rb, crs, ccs));
     let fma = KernelPath::Avx2.available() && !plain_portable();
+    // The product (possibly transposed below) as the portable kernels take it.
+    let product = |a, b, m, n, crs, ccs| portable::Product {
+        m,
+        k,
+        n,
+        a,
+        b,
+        c: cptr,
+        cs: (crs, ccs),
+        accumulate,
+    };
     match kernel {
         Kernel::Dot | Kernel::DotT => {
             if kernel == Kernel::DotT {
@@ -553,8 +564,7 @@ fn matmul_f32(
                     KernelPath::Avx2 if contiguous => {
                         avx2::dot_gemm(m, k, n, ra, rb, cptr, crs, ccs, accumulate)
                     }
-                    _ if fma => portable_fma_dot(m, k, n, ra, rb, cptr, (crs, ccs), accumulate),
-                    _ => portable::dot_gemm(m, k, n, ra, rb, cptr, (crs, ccs), accumulate),
+                    _ => portable::dot_gemm(product(ra, rb, m, n, crs, ccs), fma),
                 }
             }
             epilogue.is_none()
@@ -598,24 +608,11 @@ fn matmul_f32(
                         accumulate,
                         fuse.map(|e| (e.bias.as_ptr(), e.relu)),
                     ),
-                    _ => {
-                        let fuse = fuse.map(|e| (e.bias.as_ptr(), e.relu));
-                        if fma {
-                            portable_fma_bcast(m, k, n, ra, rb, cptr, (crs, ccs), accumulate, fuse)
-                        } else {
-                            portable::bcast_gemm(
-                                m,
-                                k,
-                                n,
-                                ra,
-                                rb,
-                                cptr,
-                                (crs, ccs),
-                                accumulate,
-                                fuse,
-                            )
-                        }
-                    }
+                    _ => portable::bcast_gemm(
+                        product(ra, rb, m, n, crs, ccs),
+                        fuse.map(|e| (e.bias.as_ptr(), e.relu)),
+                        fma,
+                    ),
                 }
             }
             epilogue.is_none() || fuse.is_some()
@@ -630,62 +627,6 @@ use tests::plain_portable;
 #[cfg(not(test))]
 fn plain_portable() -> bool {
     false
-}
-
-/// [`portable::bcast_gemm`] with FMA as an instruction where the CPU has it
-/// (the same bits, see `portable`).
-///
-/// # Safety
-/// As [`portable::bcast_gemm`]; the CPU has AVX2 and FMA.
-#[allow(clippy::too_many_arguments)]
-unsafe fn portable_fma_bcast(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    cs: (usize, usize),
-    accumulate: bool,
-    fused: Option<(*const f32, bool)>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: the caller's contract.
-    unsafe {
-        portable::bcast_gemm_fma(m, k, n, a, b, c, cs, accumulate, fused)
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    // SAFETY: the caller's contract.
-    unsafe {
-        portable::bcast_gemm(m, k, n, a, b, c, cs, accumulate, fused)
-    }
-}
-
-/// [`portable::dot_gemm`] with FMA as an instruction where the CPU has it.
-///
-/// # Safety
-/// As [`portable::dot_gemm`]; the CPU has AVX2 and FMA.
-#[allow(clippy::too_many_arguments)]
-unsafe fn portable_fma_dot(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    cs: (usize, usize),
-    accumulate: bool,
-) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: the caller's contract.
-    unsafe {
-        portable::dot_gemm_fma(m, k, n, a, b, c, cs, accumulate)
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    // SAFETY: the caller's contract.
-    unsafe {
-        portable::dot_gemm(m, k, n, a, b, c, cs, accumulate)
-    }
 }
 
 /// Which f32 kernel runs a product.

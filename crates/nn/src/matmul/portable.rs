@@ -35,26 +35,26 @@ pub(super) fn relu(x: f32) -> f32 {
 ///
 /// # Safety
 /// `a`, `b` readable and `c` writable (and self-disjoint) at every element
-/// of their `m × k`, `k × n`, `m × n` shapes; the bias has `n` elements.
-#[allow(clippy::too_many_arguments)]
+/// of their `m × k`, `k × n`, `m × n` shapes; the bias has `n` elements;
+/// `pb` writable for `k × n + 4 × n` floats, disjoint from the operands.
 #[inline(always)]
-pub(super) unsafe fn bcast_body(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    (crs, ccs): (usize, usize),
-    accumulate: bool,
-    fused: Option<(*const f32, bool)>,
-) {
-    SCRATCH.with_borrow_mut(|s| {
-        // `B` packed row-major and one row of accumulators, so that the inner
-        // loop runs over contiguous memory.
-        let pb = lines(&mut s.b, k * n + n);
-        // SAFETY (whole body): the caller's bounds; the scratch holds
-        // `k × n + n` floats.
+unsafe fn bcast_body(p: Product, fused: Option<(*const f32, bool)>, pb: *mut f32) {
+    let Product {
+        m,
+        k,
+        n,
+        a,
+        b,
+        c,
+        cs: (crs, ccs),
+        accumulate,
+    } = p;
+    {
+        // `B` packed row-major and four rows of accumulators, so that the
+        // inner loop runs over contiguous memory and each element of `B`
+        // read serves four rows (every element still its own chain in `p`).
+        // SAFETY (whole body): the caller's bounds; the scratch `pb` holds
+        // `k × n + ROWS × n` floats.
         unsafe {
             for p in 0..k {
                 for j in 0..n {
@@ -62,36 +62,65 @@ pub(super) unsafe fn bcast_body(
                 }
             }
             let bp = std::slice::from_raw_parts(pb, k * n);
-            let acc = std::slice::from_raw_parts_mut(pb.add(k * n), n);
-            for i in 0..m {
-                for (j, x) in acc.iter_mut().enumerate() {
-                    *x = if accumulate {
-                        *c.add(i * crs + j * ccs)
+            let acc = std::slice::from_raw_parts_mut(pb.add(k * n), ROWS * n);
+            for i0 in (0..m).step_by(ROWS) {
+                let rows = (m - i0).min(ROWS);
+                for (r, row) in acc.chunks_mut(n).enumerate().take(rows) {
+                    for (j, x) in row.iter_mut().enumerate() {
+                        *x = if accumulate {
+                            *c.add((i0 + r) * crs + j * ccs)
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+                let (r0, rest) = acc.split_at_mut(n);
+                let (r1, rest) = rest.split_at_mut(n);
+                let (r2, r3) = rest.split_at_mut(n);
+                // Rows past `m` multiply zeros and are never stored.
+                let at = |r: usize, p: usize| {
+                    if r < rows {
+                        *a.ptr.add((i0 + r) * a.rs + p * a.cs)
                     } else {
                         0.0
-                    };
-                }
+                    }
+                };
                 for p in 0..k {
-                    let x = *a.ptr.add(i * a.rs + p * a.cs);
-                    for (s, &y) in acc.iter_mut().zip(&bp[p * n..(p + 1) * n]) {
-                        *s = x.mul_add(y, *s);
+                    let (x0, x1, x2, x3) = (at(0, p), at(1, p), at(2, p), at(3, p));
+                    let brow = &bp[p * n..(p + 1) * n];
+                    for ((((s0, s1), s2), s3), &y) in r0
+                        .iter_mut()
+                        .zip(r1.iter_mut())
+                        .zip(r2.iter_mut())
+                        .zip(r3.iter_mut())
+                        .zip(brow)
+                    {
+                        *s0 = x0.mul_add(y, *s0);
+                        *s1 = x1.mul_add(y, *s1);
+                        *s2 = x2.mul_add(y, *s2);
+                        *s3 = x3.mul_add(y, *s3);
                     }
                 }
-                if let Some((bias, with_relu)) = fused {
-                    for (j, x) in acc.iter_mut().enumerate() {
-                        *x += *bias.add(j);
-                        if with_relu {
-                            *x = relu(*x);
+                for (r, row) in acc.chunks_mut(n).enumerate().take(rows) {
+                    if let Some((bias, with_relu)) = fused {
+                        for (j, x) in row.iter_mut().enumerate() {
+                            *x += *bias.add(j);
+                            if with_relu {
+                                *x = relu(*x);
+                            }
                         }
                     }
-                }
-                for (j, &x) in acc.iter().enumerate() {
-                    *c.add(i * crs + j * ccs) = x;
+                    for (j, &x) in row.iter().enumerate() {
+                        *c.add((i0 + r) * crs + j * ccs) = x;
+                    }
                 }
             }
         }
-    });
+    }
 }
+
+/// Rows of `A` the portable broadcast kernel takes at once.
+const ROWS: usize = 4;
 
 /// The dot order: `c[i, j] = (c₀ +) reduce16(lane sums)`, lane `l` the FMA
 /// chain over `p = l, l + 16, …` from `+0` (the last, partial step adds
@@ -100,18 +129,18 @@ pub(super) unsafe fn bcast_body(
 ///
 /// # Safety
 /// As [`bcast_body`].
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub(super) unsafe fn dot_body(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    (crs, ccs): (usize, usize),
-    accumulate: bool,
-) {
+unsafe fn dot_body(p: Product) {
+    let Product {
+        m,
+        k,
+        n,
+        a,
+        b,
+        c,
+        cs: (crs, ccs),
+        accumulate,
+    } = p;
     // SAFETY (whole body): the caller's bounds.
     unsafe {
         for i in 0..m {
@@ -139,85 +168,77 @@ pub(super) unsafe fn dot_body(
     }
 }
 
-/// [`bcast_body`] as compiled for any CPU.
-///
-/// # Safety
-/// As [`bcast_body`].
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn bcast_gemm(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    cs: (usize, usize),
-    accumulate: bool,
-    fused: Option<(*const f32, bool)>,
-) {
-    // SAFETY: the caller's contract.
-    unsafe { bcast_body(m, k, n, a, b, c, cs, accumulate, fused) }
+/// The operands of one product, as the portable kernels take them.
+#[derive(Clone, Copy)]
+pub(super) struct Product {
+    pub m: usize,
+    pub k: usize,
+    pub n: usize,
+    pub a: Raw,
+    pub b: Raw,
+    pub c: *mut f32,
+    /// Row and column strides of `c`.
+    pub cs: (usize, usize),
+    pub accumulate: bool,
 }
 
-/// [`dot_body`] as compiled for any CPU.
+/// The broadcast order ([`bcast_body`]) on `p`, with FMA as an instruction
+/// (`fma`: the CPU has AVX2 and FMA) or as `mul_add`'s call.
 ///
 /// # Safety
-/// As [`bcast_body`].
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn dot_gemm(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    cs: (usize, usize),
-    accumulate: bool,
-) {
-    // SAFETY: the caller's contract.
-    unsafe { dot_body(m, k, n, a, b, c, cs, accumulate) }
+/// As [`bcast_body`]; with `fma`, the CPU has AVX2 and FMA.
+pub(super) unsafe fn bcast_gemm(p: Product, fused: Option<(*const f32, bool)>, fma: bool) {
+    SCRATCH.with_borrow_mut(|s| {
+        let pb = lines(&mut s.b, (p.k + ROWS) * p.n);
+        // SAFETY: the caller's contract; the scratch is large enough. With
+        // FMA the body runs in a function of its own with the features on
+        // (inside this closure `mul_add` would stay a call).
+        unsafe {
+            #[cfg(target_arch = "x86_64")]
+            if fma {
+                return bcast_fma(p, fused, pb);
+            }
+            let _ = fma;
+            bcast_body(p, fused, pb)
+        }
+    });
 }
 
-/// [`bcast_body`] compiled with AVX2 and FMA (the `mul_add` an instruction
-/// instead of a call, the inner loop eight lanes wide).
+/// The dot order ([`dot_body`]) on `p`, as [`bcast_gemm`].
+///
+/// # Safety
+/// As [`dot_body`]; with `fma`, the CPU has AVX2 and FMA.
+pub(super) unsafe fn dot_gemm(p: Product, fma: bool) {
+    // SAFETY: the caller's contract.
+    unsafe {
+        #[cfg(target_arch = "x86_64")]
+        if fma {
+            return dot_fma(p);
+        }
+        let _ = fma;
+        dot_body(p)
+    }
+}
+
+/// [`bcast_body`] compiled with AVX2 and FMA (the inner loop eight lanes
+/// wide).
 ///
 /// # Safety
 /// As [`bcast_body`]; the CPU has AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn bcast_gemm_fma(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    cs: (usize, usize),
-    accumulate: bool,
-    fused: Option<(*const f32, bool)>,
-) {
+unsafe fn bcast_fma(p: Product, fused: Option<(*const f32, bool)>, pb: *mut f32) {
     // SAFETY: the caller's contract.
-    unsafe { bcast_body(m, k, n, a, b, c, cs, accumulate, fused) }
+    unsafe { bcast_body(p, fused, pb) }
 }
 
 /// [`dot_body`] compiled with AVX2 and FMA.
 ///
 /// # Safety
-/// As [`bcast_body`]; the CPU has AVX2 and FMA.
+/// As [`dot_body`]; the CPU has AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn dot_gemm_fma(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: Raw,
-    b: Raw,
-    c: *mut f32,
-    cs: (usize, usize),
-    accumulate: bool,
-) {
+unsafe fn dot_fma(p: Product) {
     // SAFETY: the caller's contract.
-    unsafe { dot_body(m, k, n, a, b, c, cs, accumulate) }
+    unsafe { dot_body(p) }
 }
