@@ -258,15 +258,15 @@ mod tests {
             Some(100.0 * 3.24943 * 40.0 / 160.0)
         );
         let text = report.to_string();
-        let lines: Vec<&str> = text.lines().collect();
+        // The rows follow the header lines, in order.
+        let rows: Vec<&str> = text.lines().filter(|l| l.starts_with("BC")).collect();
+        assert_eq!(rows.len(), 2, "{text}");
         assert!(
-            lines[3].starts_with("BCQ")
-                && lines[3].contains("3.249")
-                && lines[3].ends_with("81.2%"),
+            rows[0].starts_with("BCQ ") && rows[0].contains("3.249") && rows[0].ends_with("81.2%"),
             "{text}"
         );
         assert!(
-            lines[4].starts_with("BC") && lines[4].ends_with("—"),
+            rows[1].starts_with("BC ") && rows[1].ends_with("—"),
             "{text}"
         );
     }
