@@ -533,7 +533,8 @@ fn matmul_f32(
     let cptr = c.data.as_mut_ptr();
     let (mut m, mut n, mut crs, mut ccs) = (m, n, c.rs, c.cs);
     let kernel = force.unwrap_or_else(|| choose(m, k, n, &ra, &rb, crs, ccs));
-    let fma = KernelPath::Avx2.available() && !plain_portable();
+    // Only the portable arms ask (the vector paths never reach them).
+    let fma = || KernelPath::Avx2.available() && !plain_portable();
     // The product (possibly transposed below) as the portable kernels take it.
     let product = |a, b, m, n, crs, ccs| portable::Product {
         m,
@@ -564,7 +565,7 @@ fn matmul_f32(
                     KernelPath::Avx2 if contiguous => {
                         avx2::dot_gemm(m, k, n, ra, rb, cptr, crs, ccs, accumulate)
                     }
-                    _ => portable::dot_gemm(product(ra, rb, m, n, crs, ccs), fma),
+                    _ => portable::dot_gemm(product(ra, rb, m, n, crs, ccs), fma()),
                 }
             }
             epilogue.is_none()
@@ -611,7 +612,7 @@ fn matmul_f32(
                     _ => portable::bcast_gemm(
                         product(ra, rb, m, n, crs, ccs),
                         fuse.map(|e| (e.bias.as_ptr(), e.relu)),
-                        fma,
+                        fma(),
                     ),
                 }
             }

@@ -295,19 +295,8 @@ pub(crate) mod avx512 {
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn expm1_16(y: __m512) -> __m512 {
-        // fdlibm's constants, as their bit patterns: ln 2 split in two
-        // (`hi` exact in the products below), 1/ln 2, and the scaled
-        // coefficients of the rational approximation.
-        const LN2_HI: f32 = f32::from_bits(0x3f31_7180);
-        const LN2_LO: f32 = f32::from_bits(0x3717_f7d1);
-        const INV_LN2: f32 = f32::from_bits(0x3fb8_aa3b);
-        const Q: [f32; 5] = [
-            f32::from_bits(0xbd08_8889),
-            f32::from_bits(0x3ad0_0d01),
-            f32::from_bits(0xb8a6_70cd),
-            f32::from_bits(0x3686_7e54),
-            f32::from_bits(0xb457_edbb),
-        ];
+        // fdlibm's constants, those of the scalar `expm1f`.
+        use super::{INV_LN2, LN2_HI, LN2_LO, Q};
         let f = _mm512_set1_ps;
         let i = _mm512_set1_epi32;
         let (add, sub, mul) = (_mm512_add_ps, _mm512_sub_ps, _mm512_mul_ps);
