@@ -315,6 +315,182 @@ fn each_class_of_bad_spec_is_one_clear_message_with_exit_2() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// What a hostile user tries: names that would leave the results dir or
+/// share one, repeated seeds, non-finite numbers, sizes no machine holds.
+#[test]
+fn hostile_specs_are_refused_before_anything_is_written() {
+    let dir = temp_dir("spec-hostile");
+    let long = format!("name = \"{}\"\nalgo = \"BCQ\"", "B".repeat(250));
+    let cases: Vec<(&str, String, Vec<&str>, Vec<&str>)> = vec![
+        (
+            "scale-up",
+            append("[scales.\"../../../X\"]\niterations = 5"),
+            vec!["--scale", "../../../X"],
+            vec!["scale-up.toml:19:10", "scales.../../../X", "scale's name"],
+        ),
+        (
+            "scale-absolute",
+            append("[scales.\"/tmp/X\"]\niterations = 5"),
+            vec!["--scale", "/tmp/X"],
+            vec!["scale-absolute.toml:19:10", "scale's name"],
+        ),
+        (
+            "label-dotdot",
+            edit(8, "name = \"..\"\nalgo = \"BCQ\""),
+            vec![],
+            vec!["label-dotdot.toml:8:8", "agents.name", "no directory"],
+        ),
+        (
+            "label-collision",
+            edit(
+                8,
+                "name = \"A/B\"\nalgo = \"BCQ\"\n[[agents]]\nname = \"A_B\"\nalgo = \"BC\"",
+            ),
+            vec![],
+            vec!["label-collision.toml:11:8", "'A_B' and 'A/B'", "share"],
+        ),
+        (
+            "label-long",
+            edit(8, &long),
+            vec![],
+            vec!["label-long.toml:8:8", "250 characters", "at most 100"],
+        ),
+        (
+            "seeds-twice",
+            edit(4, "seeds = [0, 0]"),
+            vec![],
+            vec!["seeds-twice.toml:4:9", "seeds", "seed 0 appears twice"],
+        ),
+        (
+            "envs-twice",
+            edit(2, r#"envs = ["Pendulum-v0", "Pendulum-v0"]"#),
+            vec![],
+            vec!["envs-twice.toml:2:24", "envs", "twice"],
+        ),
+        (
+            "batches-twice",
+            edit(3, r#"batches = ["random", "random"]"#),
+            vec![],
+            vec!["batches-twice.toml:3:22", "batches", "twice"],
+        ),
+        (
+            "envs-empty",
+            edit(2, "envs = []"),
+            vec![],
+            vec!["envs-empty.toml:2:8", "envs", "lists no env"],
+        ),
+        (
+            "batches-empty",
+            edit(3, "batches = []"),
+            vec![],
+            vec!["batches-empty.toml:3:11", "batches", "lists no batch"],
+        ),
+        (
+            "phi-nan",
+            edit(9, "config = { phi = nan }"),
+            vec![],
+            vec![
+                "phi-nan.toml:9:10",
+                "agents.config (BCQ).phi",
+                "not a finite number",
+            ],
+        ),
+        (
+            "gamma-nan",
+            edit(12, "every = 50\ngamma = nan"),
+            vec![],
+            vec!["gamma-nan.toml:13:1", "eval.gamma", "not a finite number"],
+        ),
+        (
+            "noise-inf",
+            edit(
+                15,
+                "transitions = 100\n[batch.behavioral]\nexploration_noise = -inf",
+            ),
+            vec![],
+            vec![
+                "noise-inf.toml:17:1",
+                "batch.behavioral.exploration_noise",
+                "not a finite number",
+            ],
+        ),
+        (
+            "transitions-huge",
+            edit(15, "transitions = 1_000_000_000_000"),
+            vec![],
+            vec![
+                "transitions-huge.toml:15:1",
+                "batch.random.transitions",
+                "more than a batch holds",
+            ],
+        ),
+        (
+            "transitions-memory",
+            edit(15, "transitions = 4_000_000_000"),
+            vec![],
+            vec![
+                "transitions-memory.toml:15:1",
+                "batch.random.transitions",
+                "GiB of memory",
+                "this machine has",
+            ],
+        ),
+        (
+            "batch-size-huge",
+            edit(9, "config = { batch_size = 1_000_000_000_000 }"),
+            vec![],
+            vec!["batch-size-huge.toml:9:10", "batch_size", "[1, 65536]"],
+        ),
+        (
+            "iterations-beyond-toml",
+            edit(5, "iterations = 99999999999999999999"),
+            vec![],
+            vec![
+                "iterations-beyond-toml.toml:5:14",
+                "iterations",
+                "beyond TOML's integer range",
+            ],
+        ),
+    ];
+    for (case, spec, extra, expect) in &cases {
+        let file = dir.join(format!("{case}.toml"));
+        std::fs::write(&file, spec).unwrap();
+        for cmd in ["run", "plan"] {
+            rejects(&dir, cmd, &file, extra, expect);
+        }
+    }
+    // Not a spec: a device that never ends, a directory, a huge file.
+    let huge = dir.join("huge.toml");
+    std::fs::write(&huge, format!("{GOOD}#{}\n", "x".repeat(2 << 20))).unwrap();
+    for (file, expect) in [
+        (Path::new("/dev/zero"), "not a regular file"),
+        (dir.as_path(), "not a regular file"),
+        (huge.as_path(), "larger than 1024 KiB"),
+    ] {
+        rejects(&dir, "plan", file, &[], &[expect]);
+        rejects(&dir, "run", file, &[], &[expect]);
+    }
+    // --out or --cache that cannot be a directory.
+    let good = dir.join("good.toml");
+    std::fs::write(&good, GOOD).unwrap();
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    for (flag, path) in [
+        ("--out", file.as_path()),
+        ("--cache", Path::new("/dev/null")),
+    ] {
+        let o = batchrl(&["run", arg(&good), flag, arg(path)]);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{flag}: {err}");
+        assert!(
+            err.contains("is not a directory") && err.contains(flag),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), b"x");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_files_and_flags_are_one_clear_message_with_exit_2() {
     let dir = temp_dir("flag-errors");

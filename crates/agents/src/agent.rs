@@ -266,6 +266,23 @@ pub enum AgentError {
 }
 
 /// Checks `ok` or returns a [`AgentError::Config`].
+/// The largest mini-batch an agent accepts. The paper's is 100; a batch of
+/// 65 536 rows through a 750-wide layer already holds 0.2 GB of activations
+/// per layer, and a typo such as `1e12` must be refused, not abort the run
+/// when the allocation fails.
+pub const MAX_BATCH_SIZE: usize = 1 << 16;
+
+/// A mini-batch size in [1, [`MAX_BATCH_SIZE`]].
+pub(crate) fn check_batch_size(agent: &'static str, batch_size: usize) -> Result<(), AgentError> {
+    require(
+        (1..=MAX_BATCH_SIZE).contains(&batch_size),
+        agent,
+        "batch_size",
+        batch_size,
+        "must lie in [1, 65536]",
+    )
+}
+
 pub(crate) fn require(
     ok: bool,
     agent: &'static str,

@@ -5,8 +5,8 @@ use nn::{Activation, Checkpoint, Matrix};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{
-    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
-    load_rng, require, rngs, save_header, save_rng,
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_batch_size, check_header,
+    config_json, load_rng, rngs, save_header, save_rng,
 };
 use crate::nets::{HIDDEN, Trained, check_hidden, check_lr, mlp};
 
@@ -40,13 +40,7 @@ impl BcConfig {
     /// # Errors
     /// [`AgentError::Config`] naming the first impossible value.
     pub fn validate(&self) -> Result<(), AgentError> {
-        require(
-            self.batch_size >= 1,
-            NAME,
-            "batch_size",
-            self.batch_size,
-            "must be at least 1",
-        )?;
+        check_batch_size(NAME, self.batch_size)?;
         check_lr(NAME, "lr", self.lr)?;
         check_hidden(NAME, &self.hidden)
     }

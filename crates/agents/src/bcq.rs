@@ -4,8 +4,9 @@ use nn::{Activation, Checkpoint, Matrix, Vae, VaeConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{
-    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
-    load_rng, repeat_rows, require, rngs, save_header, save_rng, split_rows, stack_rows,
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_batch_size, check_header,
+    config_json, load_rng, repeat_rows, require, rngs, save_header, save_rng, split_rows,
+    stack_rows,
 };
 use crate::nets::{Trained, default_mlp, negative_mean_grad, perturb};
 
@@ -129,7 +130,7 @@ impl BcqConfig {
     }
 }
 
-/// γ ∈ [0, 1], τ ∈ (0, 1], batch ≥ 1: the checks every deep agent shares.
+/// γ ∈ [0, 1], τ ∈ (0, 1], batch in [1, 65536]: the checks every deep agent shares.
 pub(crate) fn common_checks(
     agent: &'static str,
     gamma: f64,
@@ -150,13 +151,7 @@ pub(crate) fn common_checks(
         tau,
         "must lie in (0, 1]",
     )?;
-    require(
-        batch_size >= 1,
-        agent,
-        "batch_size",
-        batch_size,
-        "must be at least 1",
-    )
+    check_batch_size(agent, batch_size)
 }
 
 /// BCQ: a perturbation model ξ_φ, twin critics Q_θ1, Q_θ2 with targets, and a VAE G_ω.

@@ -5,8 +5,8 @@ use nn::{Checkpoint, Matrix, Vae, VaeConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{
-    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_header, config_json,
-    load_rng, require, rngs, save_header, save_rng,
+    Agent, AgentError, AgentRng, Dims, Losses, MiniBatch, Sampler, check_batch_size, check_header,
+    config_json, load_rng, require, rngs, save_header, save_rng,
 };
 use crate::nets::check_lr;
 
@@ -46,13 +46,7 @@ impl VaeBcConfig {
     /// # Errors
     /// [`AgentError::Config`] naming the first impossible value.
     pub fn validate(&self) -> Result<(), AgentError> {
-        require(
-            self.batch_size >= 1,
-            NAME,
-            "batch_size",
-            self.batch_size,
-            "must be at least 1",
-        )?;
+        check_batch_size(NAME, self.batch_size)?;
         check_lr(NAME, "vae_lr", self.vae_lr)?;
         require(
             self.vae_weight_decay >= 0.0 && self.vae_weight_decay.is_finite(),

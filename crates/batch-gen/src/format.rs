@@ -134,6 +134,29 @@ pub enum BatchError {
         /// What is wrong.
         message: String,
     },
+    /// A transition holds NaN or an infinity.
+    #[error(
+        "{path}: column {column} holds a non-finite value ({value}) at transition {index}; \
+         a batch holds finite numbers only"
+    )]
+    NonFinite {
+        /// The file.
+        path: PathBuf,
+        /// The column (`obs`, `action`, `reward` or `next_obs`).
+        column: &'static str,
+        /// The transition's index.
+        index: usize,
+        /// The value found.
+        value: f32,
+    },
+    /// The file is a valid batch, but not the one its name says.
+    #[error("{path}: {message}")]
+    Identity {
+        /// The file.
+        path: PathBuf,
+        /// What does not match.
+        message: String,
+    },
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> BatchError + '_ {
@@ -396,6 +419,7 @@ impl BatchFile {
                 path: path.to_path_buf(),
             });
         }
+        check_finite(path, &buffer)?;
         Ok(BatchFile {
             path: path.to_path_buf(),
             header,
@@ -469,6 +493,29 @@ impl BatchFile {
         }
         Ok(out)
     }
+}
+
+/// A checksum proves a file is what its writer wrote, not that the numbers
+/// are usable: a forged or foreign file may carry NaN or infinities, which
+/// would poison every gradient. They are refused, naming the first one.
+fn check_finite(path: &Path, buffer: &ReplayBuffer) -> Result<(), BatchError> {
+    let columns: [(&'static str, &[f32], usize); 4] = [
+        ("obs", &buffer.obs, buffer.obs_dim),
+        ("action", &buffer.action, buffer.action_dim),
+        ("reward", &buffer.reward, 1),
+        ("next_obs", &buffer.next_obs, buffer.obs_dim),
+    ];
+    for (column, values, width) in columns {
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(BatchError::NonFinite {
+                path: path.to_path_buf(),
+                column,
+                index: i / width.max(1),
+                value: values[i],
+            });
+        }
+    }
+    Ok(())
 }
 
 fn read_magic(path: &Path) -> Result<[u8; 8], BatchError> {

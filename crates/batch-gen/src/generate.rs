@@ -45,6 +45,91 @@ pub fn rank_experts(final_returns: &[(u64, f64)]) -> Vec<u64> {
     ranked.into_iter().map(|(seed, _)| seed).collect()
 }
 
+/// Opens a cached batch file and checks that it is the batch its name says:
+/// the file's stem is its header's hash, and the generating config in the
+/// header hashes to it. A valid batch copied over another's name, or a
+/// header edited and re-checksummed, is refused.
+///
+/// # Errors
+/// [`crate::format::BatchError`] naming the file and what does not match.
+pub fn open_cached(path: &Path) -> Result<BatchFile, GenError> {
+    let file = BatchFile::open(path)?;
+    let identity = |message: String| {
+        GenError::Batch(crate::format::BatchError::Identity {
+            path: path.to_path_buf(),
+            message,
+        })
+    };
+    let header = file.header();
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    if header.hash != name {
+        return Err(identity(format!(
+            "holds batch {} ({} {}), not {name} as its name says: a cached file was \
+             replaced by another batch",
+            short(&header.hash),
+            header.env,
+            header.kind
+        )));
+    }
+    let recomputed = if header.kind == "behavioral" {
+        serde_json::from_value::<BehavioralCell>(header.config.clone())
+            .map_err(|e| identity(format!("its header's config is not a behavioural run: {e}")))?
+            .hash()?
+    } else {
+        serde_json::from_value::<BatchCell>(header.config["cell"].clone())
+            .map_err(|e| identity(format!("its header's config is not a batch: {e}")))?
+            .hash()?
+    };
+    if recomputed != header.hash {
+        return Err(identity(format!(
+            "its header's generating config hashes to {}, not to the {} it claims: the \
+             header was edited",
+            short(&recomputed),
+            short(&header.hash)
+        )));
+    }
+    Ok(file)
+}
+
+fn short(hash: &str) -> &str {
+    &hash[..hash.len().min(12)]
+}
+
+/// Checks a cached batch (see [`open_cached`]); a damaged or misnamed one is
+/// moved aside to `<file>.corrupt`, so that it is generated again, and the
+/// message says so. `Ok(None)` when the file is absent or sound.
+///
+/// # Errors
+/// If the file cannot be read or moved (I/O), rather than being bad.
+pub fn set_aside_if_bad(path: &Path) -> Result<Option<String>, GenError> {
+    use crate::format::BatchError as E;
+    if !path.is_file() {
+        return Ok(None);
+    }
+    match open_cached(path) {
+        Ok(_) => Ok(None),
+        Err(GenError::Batch(bad)) if !matches!(bad, E::Io { .. }) => {
+            let aside = PathBuf::from(format!("{}.corrupt", path.display()));
+            match std::fs::rename(path, &aside) {
+                Ok(()) => Ok(Some(format!(
+                    "{bad}; kept as {} and generating it again",
+                    aside.display()
+                ))),
+                // Another process set it aside first.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+                Err(source) => Err(GenError::Batch(E::Io {
+                    path: path.to_path_buf(),
+                    source,
+                })),
+            }
+        }
+        Err(other) => Err(other),
+    }
+}
+
 fn dims_of(env: &dyn mjenv::Env) -> Dims {
     let s = env.spec();
     Dims {
@@ -108,8 +193,11 @@ impl Cache {
         progress: &dyn Progress,
     ) -> Result<BehavioralOutcome, GenError> {
         let (batch, policy) = self.behavioral_paths(cell)?;
+        if let Some(message) = set_aside_if_bad(&batch)? {
+            progress.note(&message);
+        }
         if batch.is_file() && policy.is_file() {
-            let file = BatchFile::open(&batch)?;
+            let file = open_cached(&batch)?;
             let final_return = file
                 .header()
                 .behavioral_curve
@@ -143,6 +231,9 @@ impl Cache {
     pub fn generate(&self, cell: &BatchCell, progress: &dyn Progress) -> Result<PathBuf, GenError> {
         cell.validate()?;
         let path = self.batch_path(cell)?;
+        if let Some(message) = set_aside_if_bad(&path)? {
+            progress.note(&message);
+        }
         if path.is_file() {
             return Ok(path);
         }

@@ -27,7 +27,10 @@ mod spec;
 pub use buffer::{BufferDims, Prefix, ReplayBuffer, Transition};
 pub use evaluate::{Rollouts, episode_returns, eval_reset_seeds, mean_std};
 pub use format::{BatchError, BatchFile, BatchHeader, Column, FORMAT_VERSION, MAGIC, write_batch};
-pub use generate::{BehavioralOutcome, Cache, rank_experts, replay_concurrent, train_behavioral};
+pub use generate::{
+    BehavioralOutcome, Cache, open_cached, rank_experts, replay_concurrent, set_aside_if_bad,
+    train_behavioral,
+};
 pub use progress::{Progress, Silent};
 pub use spec::{BATCH_KINDS, BatchCell, BatchKind, BehavioralCell, BehavioralConfig, ExpertConfig};
 

@@ -8,6 +8,8 @@ pub trait Progress: Sync {
     fn advance(&self, n: u64);
     /// The current phase is finished, with a one-line result.
     fn finish(&self, message: &str);
+    /// A message outside any phase, e.g. that a damaged cached file was set aside.
+    fn note(&self, message: &str);
 }
 
 /// Reports nothing.
@@ -17,4 +19,5 @@ impl Progress for Silent {
     fn start(&self, _: &str, _: u64) {}
     fn advance(&self, _: u64) {}
     fn finish(&self, _: &str) {}
+    fn note(&self, _: &str) {}
 }

@@ -256,7 +256,7 @@ fn check(ok: bool, key: &str, value: impl std::fmt::Display, reason: &str) -> Re
 }
 
 fn content_hash(what: &str, env: &str, body: &impl Serialize) -> Result<String, GenError> {
-    let model = mjenv::make(env)?.spec().model.map(|m| m.sha256());
+    let model = mjenv::model_of(env)?.map(|m| m.sha256());
     let canonical = serde_json::json!({
         "format_version": FORMAT_VERSION,
         "what": what,
@@ -293,7 +293,7 @@ impl BatchCell {
     /// # Errors
     /// [`GenError::Config`] naming the impossible value.
     pub fn validate(&self) -> Result<(), GenError> {
-        mjenv::make(&self.env)?;
+        mjenv::model_of(&self.env)?;
         match &self.kind {
             BatchKind::Final { behavioral } | BatchKind::Concurrent { behavioral } => {
                 behavioral.validate()

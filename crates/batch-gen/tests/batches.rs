@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use agents::{Agent, Bcq, BcqConfig, Dims};
 use batch_gen::{
     BatchCell, BatchError, BatchFile, BatchKind, BehavioralCell, BehavioralConfig, Cache,
-    ExpertConfig, Silent, npz, rank_experts, replay_concurrent, train_behavioral,
+    ExpertConfig, Silent, npz, open_cached, rank_experts, replay_concurrent, set_aside_if_bad,
+    train_behavioral,
 };
 
 fn temp(name: &str) -> PathBuf {
@@ -183,6 +184,88 @@ fn corrupt_truncated_and_foreign_files_are_rejected() {
             .to_string_lossy()
             .ends_with(".tmp"))
     );
+    std::fs::remove_dir_all(cache.dir()).unwrap();
+}
+
+/// Rewrites a batch file's trailer so that its checksum holds again, as a
+/// forger would.
+fn rechecksum(bytes: &mut [u8]) {
+    use sha2::{Digest, Sha256};
+    let n = bytes.len() - 32;
+    let digest = Sha256::digest(&bytes[..n]);
+    bytes[n..].copy_from_slice(&digest);
+}
+
+#[test]
+fn a_cached_batch_must_be_the_one_its_name_says_and_finite() {
+    let cache = Cache::new(temp("identity"));
+    let cell0 = random_cell("Reacher-v1", 0, 300);
+    let p0 = cache.generate(&cell0, &Silent).unwrap();
+    let p1 = cache
+        .generate(&random_cell("Reacher-v1", 1, 300), &Silent)
+        .unwrap();
+    let good = std::fs::read(&p0).unwrap();
+    open_cached(&p0).unwrap();
+
+    // Seed 1's valid batch copied over seed 0's name: refused, then set aside
+    // and generated again, byte for byte as before.
+    std::fs::copy(&p1, &p0).unwrap();
+    let err = open_cached(&p0).unwrap_err().to_string();
+    assert!(err.contains("not ") && err.contains("replaced"), "{err}");
+    let message = set_aside_if_bad(&p0).unwrap().expect("set aside");
+    assert!(message.contains(".corrupt"), "{message}");
+    let aside = PathBuf::from(format!("{}.corrupt", p0.display()));
+    assert_eq!(std::fs::read(&aside).unwrap(), std::fs::read(&p1).unwrap());
+    assert!(!p0.exists());
+    assert_eq!(cache.generate(&cell0, &Silent).unwrap(), p0);
+    assert_eq!(std::fs::read(&p0).unwrap(), good);
+
+    // A header whose config was edited (seed 0 → 5) and re-checksummed.
+    let text = String::from_utf8_lossy(&good).into_owned();
+    let at = text
+        .find("\"seed\":0")
+        .expect("the cell's seed in the header");
+    let mut forged = good.clone();
+    forged[at + 7] = b'5';
+    rechecksum(&mut forged);
+    std::fs::write(&p0, &forged).unwrap();
+    assert!(BatchFile::open(&p0).is_ok(), "a well-formed file");
+    let err = open_cached(&p0).unwrap_err().to_string();
+    assert!(err.contains("header was edited"), "{err}");
+
+    // NaN in the rewards, checksum recomputed: refused by every reader.
+    let file = {
+        std::fs::write(&p0, &good).unwrap();
+        BatchFile::open(&p0).unwrap()
+    };
+    let reward = file
+        .header()
+        .columns
+        .iter()
+        .find(|c| c.name == "reward")
+        .unwrap()
+        .clone();
+    let mut nan = good.clone();
+    let at = reward.offset as usize + 4 * 17;
+    nan[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    rechecksum(&mut nan);
+    std::fs::write(&p0, &nan).unwrap();
+    let err = BatchFile::open(&p0).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            BatchError::NonFinite {
+                column: "reward",
+                index: 17,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("non-finite"), "{err}");
+    // And regenerated when met in the cache.
+    assert_eq!(cache.generate(&cell0, &Silent).unwrap(), p0);
+    assert_eq!(std::fs::read(&p0).unwrap(), good);
     std::fs::remove_dir_all(cache.dir()).unwrap();
 }
 

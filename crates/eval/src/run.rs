@@ -165,7 +165,14 @@ pub fn execute(
     stop: &AtomicBool,
     on_status: &mut dyn FnMut(Status),
 ) -> Result<Outcome, RunError> {
-    let batch = BatchFile::open(&config.batch)?;
+    // The batch is the one the spec asked for, or the run does not start.
+    let batch = batch_gen::open_cached(&config.batch).map_err(|e| match e {
+        batch_gen::GenError::Batch(b) => RunError::Batch(b),
+        other => RunError::Batch(batch_gen::BatchError::Identity {
+            path: config.batch.clone(),
+            message: other.to_string(),
+        }),
+    })?;
     let env = mjenv::make(&config.env).map_err(ProtocolError::from)?;
     let spec = env.spec();
     let dims = Dims {

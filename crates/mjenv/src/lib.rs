@@ -37,6 +37,6 @@ pub use env::{Env, EnvSpec, Fault, Snapshot, Step};
 pub use model::{ModelError, ModelFile, load_file, model_file};
 pub use mujoco_env::MujocoEnv;
 pub use pendulum::Pendulum;
-pub use registry::{EnvError, TASK_NAMES, make, make_many};
+pub use registry::{EnvError, TASK_NAMES, make, make_many, model_of};
 pub use tasks::{HalfCheetah, Hopper, InvertedPendulum, MujocoTask, Reacher, Walker2d};
 pub use vec_env::VecEnv;

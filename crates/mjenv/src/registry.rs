@@ -63,6 +63,26 @@ pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
     Ok(envs.remove(0))
 }
 
+/// The model file of the task `name` (`None` for Pendulum-v0, which has
+/// none), without compiling it: what content hashes need, cheaply.
+///
+/// # Errors
+/// [`EnvError::Unknown`] for a name that is no task.
+pub fn model_of(name: &str) -> Result<Option<crate::ModelFile>, EnvError> {
+    use crate::MujocoTask;
+    match name {
+        "Hopper-v1" => Ok(Some(Hopper::model_file())),
+        "Walker2d-v1" => Ok(Some(Walker2d::model_file())),
+        "HalfCheetah-v1" => Ok(Some(HalfCheetah::model_file())),
+        "Reacher-v1" => Ok(Some(Reacher::model_file())),
+        "InvertedPendulum-v1" => Ok(Some(InvertedPendulum::model_file())),
+        "Pendulum-v0" => Ok(None),
+        _ => Err(EnvError::Unknown {
+            name: name.to_string(),
+        }),
+    }
+}
+
 /// `n` instances of the task `name`; MuJoCo tasks share one compiled model.
 ///
 /// # Errors
@@ -86,5 +106,23 @@ pub fn make_many(name: &str, n: usize) -> Result<Vec<Box<dyn Env>>, EnvError> {
         _ => Err(EnvError::Unknown {
             name: name.to_string(),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn model_of_names_the_model_each_task_compiles() {
+        for name in TASK_NAMES {
+            let made = make(name).unwrap().spec().model.map(|m| m.sha256());
+            let named = model_of(name).unwrap().map(|m| m.sha256());
+            assert_eq!(made, named, "{name}");
+        }
+        assert!(matches!(
+            model_of("Hopper-v9"),
+            Err(EnvError::Unknown { .. })
+        ));
     }
 }

@@ -34,6 +34,14 @@ pub enum BenchCommand {
         #[arg(long, value_delimiter = ',')]
         agents: Vec<String>,
     },
+    /// Seconds `plan` takes on a generated spec of about N cells (Pendulum
+    /// random and imitation batches over many seeds and agents): reading
+    /// the spec, expanding it, every cell's status, the listing and plan.json.
+    Plan {
+        /// Cells of the generated spec.
+        #[arg(long, default_value_t = 100_000)]
+        cells: usize,
+    },
     /// GFLOP/s of the networks that dominate BCQ (forward, backward and
     /// inference), next to this machine's single-core sgemm peak measured in
     /// alternation with each case.
@@ -73,6 +81,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             print!("{report}");
             Ok(())
         }
+        BenchCommand::Plan { cells } => bench_plan(cells),
         BenchCommand::Nn {
             seconds,
             state_dim,
@@ -126,4 +135,62 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             Ok(())
         }
     }
+}
+
+/// A spec of about `cells` cells: `s` seeds of a random and an imitation
+/// batch (each imitation batch needing all `s` expert candidates) and as
+/// many agents as make up the rest.
+fn generated_spec(cells: usize) -> String {
+    let seeds = 50usize;
+    let agents = (cells.saturating_sub(3 * seeds) / (2 * seeds)).max(1);
+    let mut text = format!(
+        "name = \"plan-bench\"\nenvs = [\"Pendulum-v0\"]\nbatches = [\"random\", \"imitation\"]\n\
+         seeds = {:?}\niterations = 1000\n\n[batch.expert]\ncandidates = {seeds}\nexperts = {seeds}\n\
+         [batch.behavioral]\nsteps = 1000\n[batch.random]\ntransitions = 1000\n\
+         [batch.imitation]\ntransitions = 1000\n",
+        (0..seeds).collect::<Vec<_>>()
+    );
+    for a in 0..agents {
+        text.push_str(&format!(
+            "\n[[agents]]\nname = \"BC lr={a}\"\nalgo = \"BC\"\nconfig = {{ lr = {} }}\n",
+            1e-4 * (1.0 + a as f64)
+        ));
+    }
+    text
+}
+
+fn bench_plan(cells: usize) -> Result<(), CliError> {
+    use std::time::Instant;
+    let dir = std::env::temp_dir().join(format!("batchrl-plan-bench-{}", std::process::id()));
+    let io = |e: std::io::Error| CliError::Failed(format!("{}: {e}", dir.display()));
+    std::fs::create_dir_all(&dir).map_err(io)?;
+    let spec_path = dir.join("plan-bench.toml");
+    std::fs::write(&spec_path, generated_spec(cells)).map_err(io)?;
+    let layout = crate::cells::Layout {
+        out: dir.join("out"),
+        cache: batch_gen::Cache::new(dir.join("cache")),
+    };
+    let start = Instant::now();
+    let spec = crate::spec::load(&spec_path, "paper")?;
+    let loaded = start.elapsed();
+    let expanded_cells = crate::cells::expand(&spec, &layout)?;
+    let expanded = start.elapsed();
+    let listing = crate::run_cmd::listing(&spec, &layout, &expanded_cells);
+    let listed = start.elapsed();
+    crate::run_cmd::write_plan(&spec, &layout, &expanded_cells)?;
+    let total = start.elapsed();
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "plan of {} cells ({} agents): {:.2} s (spec {:.2} s, expansion {:.2} s, statuses and \
+         listing of {} bytes {:.2} s, plan.json {:.2} s)",
+        expanded_cells.len(),
+        spec.agents.len(),
+        total.as_secs_f64(),
+        loaded.as_secs_f64(),
+        (expanded - loaded).as_secs_f64(),
+        listing.len(),
+        (listed - expanded).as_secs_f64(),
+        (total - listed).as_secs_f64(),
+    );
+    Ok(())
 }

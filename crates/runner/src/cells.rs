@@ -101,6 +101,9 @@ fn gen_err(e: batch_gen::GenError) -> CliError {
 /// If a batch's settings are invalid.
 pub fn expand(spec: &Spec, layout: &Layout) -> Result<Vec<Cell>, CliError> {
     let mut cells: Vec<Cell> = Vec::new();
+    // Behavioural cells by id: many batches (every expert batch of every
+    // seed) share them, and a scan would make expansion quadratic.
+    let mut behavioral: std::collections::HashMap<String, usize> = Default::default();
     let mut batch_index = Vec::new();
     for env in &spec.envs {
         for kind in &spec.batches {
@@ -115,9 +118,10 @@ pub fn expand(spec: &Spec, layout: &Layout) -> Result<Vec<Cell>, CliError> {
                 for b in cell.behavioral_needs() {
                     let hash = b.hash().map_err(gen_err)?;
                     let id = format!("behavioral/{env}/seed{}/{}", b.seed, &hash[..12]);
-                    let index = match cells.iter().position(|c| c.id == id) {
-                        Some(i) => i,
+                    let index = match behavioral.get(&id) {
+                        Some(&i) => i,
                         None => {
+                            behavioral.insert(id.clone(), cells.len());
                             cells.push(Cell {
                                 id,
                                 done_marker: layout.cache.behavioral_paths(&b).map_err(gen_err)?.0,
@@ -196,6 +200,119 @@ pub fn is_done(cell: &Cell) -> bool {
         }
         _ => cell.done_marker.is_file(),
     }
+}
+
+/// What a finished run is compared by: its resolved config, with the batch
+/// named by its content hash (the file name) rather than by where the cache
+/// lies, so that moving the cache does not make results stale.
+fn run_identity(config: &RunConfig) -> serde_json::Value {
+    let mut value = serde_json::to_value(config).expect("a run config serialises");
+    value["batch"] = serde_json::Value::String(
+        config
+            .batch
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+    );
+    value
+}
+
+/// The done marker of a finished run: its log, its evaluation share, and the
+/// resolved config it ran (JSON), which a rerun compares with the spec's.
+pub fn done_record(config: &RunConfig, log: &std::path::Path, eval_share: f64) -> String {
+    let record = serde_json::json!({
+        "log": log.display().to_string(),
+        "evaluation_share": eval_share,
+        "config": run_identity(config),
+    });
+    serde_json::to_string_pretty(&record).expect("JSON") + "\n"
+}
+
+/// The resolved config a finished run cell ran: from its done marker, or for
+/// a marker written before markers recorded it, from its log's metadata.
+fn recorded_config(cell: &Cell, config: &RunConfig, layout: &Layout) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(&cell.done_marker).ok()?;
+    if let Ok(record) = serde_json::from_str::<serde_json::Value>(&text)
+        && let Some(config) = record.get("config")
+    {
+        return Some(config.clone());
+    }
+    let log = layout.log(&config.env, &config.batch_kind, &config.label, config.seed);
+    let meta = eval::RunLogReader::open(&log).ok()?.meta?;
+    let mut run = meta.config.get("run")?.clone();
+    let batch = std::path::Path::new(run.get("batch")?.as_str()?)
+        .file_name()?
+        .to_string_lossy()
+        .into_owned();
+    run["batch"] = serde_json::Value::String(batch);
+    Some(run)
+}
+
+/// For a finished run cell whose recorded config differs from the spec's
+/// now: the differing keys, as `key: then → now`. `None` when it is not a
+/// finished run or nothing differs; a finished run whose config cannot be
+/// read at all is reported as such.
+pub fn config_change(cell: &Cell, layout: &Layout) -> Option<Vec<String>> {
+    let Work::Run(config) = &cell.work else {
+        return None;
+    };
+    if !is_done(cell) {
+        return None;
+    }
+    let now = run_identity(config);
+    let Some(then) = recorded_config(cell, config, layout) else {
+        return Some(vec![format!(
+            "the config it ran is not recorded (neither in {} nor in its log)",
+            cell.done_marker.display()
+        )]);
+    };
+    let mut changes = Vec::new();
+    diff("", &then, &now, &mut changes);
+    (!changes.is_empty()).then_some(changes)
+}
+
+/// The leaves of two JSON values that differ, as `a.b: then → now`.
+fn diff(key: &str, then: &serde_json::Value, now: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    let join = |k: &str| {
+        if key.is_empty() {
+            k.to_string()
+        } else {
+            format!("{key}.{k}")
+        }
+    };
+    match (then, now) {
+        (Value::Object(a), Value::Object(b)) => {
+            let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+            for k in keys {
+                let missing = Value::String("(absent)".into());
+                diff(
+                    &join(k),
+                    a.get(k).unwrap_or(&missing),
+                    b.get(k).unwrap_or(&missing),
+                    out,
+                );
+            }
+        }
+        (a, b) if a != b => out.push(format!("{key}: {a} → {b}")),
+        _ => {}
+    }
+}
+
+/// Writes `bytes` to `path` under a temporary name in the same directory,
+/// then renames it into place: a reader sees the old file or the whole new
+/// one. The temporary file is removed if anything fails.
+pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let result = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
 }
 
 /// The failure marker of a cell (next to its lock).

@@ -75,7 +75,7 @@ enum Command {
     /// and BCQL against the batch-constrained optimum (Theorem 4) on random MDPs.
     Toy {
         /// Discount factor γ, in [0, 1) (default 0.99, or the spec's).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         gamma: Option<f64>,
         /// Seed of the random MDPs and batches (default 0, or the spec's).
         #[arg(long)]

@@ -28,6 +28,15 @@ impl Bars {
         }
     }
 
+    /// A line above the bars (plain on stderr when it is not a terminal).
+    pub fn note(&self, message: &str) {
+        if self.terminal {
+            let _ = self.multi.println(format!("batchrl: {message}"));
+        } else {
+            eprintln!("batchrl: {message}");
+        }
+    }
+
     /// A new task of `total` units.
     pub fn task(&self, what: &str, total: u64, unit: &str) -> Task {
         let bar = self.multi.add(ProgressBar::new(total));
@@ -137,5 +146,9 @@ impl batch_gen::Progress for GenProgress<'_> {
         if let Some(task) = self.current.lock().expect("not poisoned").take() {
             task.finish(message);
         }
+    }
+
+    fn note(&self, message: &str) {
+        self.bars.note(message);
     }
 }

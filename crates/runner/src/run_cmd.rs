@@ -73,17 +73,24 @@ fn resolve(target: &Target, seeds: &[u64]) -> Result<(Spec, Layout), CliError> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("results").join(&spec.name).join(&spec.scale));
-    let cache = Cache::new(
-        target
-            .cache
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("results").join(".batches")),
-    );
+    let cache = target
+        .cache
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("results").join(".batches"));
+    for (flag, dir) in [("--out", &out), ("--cache", &cache)] {
+        if dir.exists() && !dir.is_dir() {
+            return Err(CliError::BadInput(format!(
+                "{flag} {}: exists and is not a directory",
+                dir.display()
+            )));
+        }
+    }
+    let cache = Cache::new(cache);
     Ok((spec, Layout { out, cache }))
 }
 
 /// Writes `plan.json`: every cell with its kind, dependencies and status (atomically).
-fn write_plan(spec: &Spec, layout: &Layout, cells: &[Cell]) -> Result<(), CliError> {
+pub(crate) fn write_plan(spec: &Spec, layout: &Layout, cells: &[Cell]) -> Result<(), CliError> {
     let list: Vec<serde_json::Value> = cells
         .iter()
         .enumerate()
@@ -93,7 +100,7 @@ fn write_plan(spec: &Spec, layout: &Layout, cells: &[Cell]) -> Result<(), CliErr
                 "id": c.id,
                 "kind": cells::kind(c),
                 "deps": c.deps.iter().map(|&d| cells[d].id.clone()).collect::<Vec<_>>(),
-                "status": sweep::status(c),
+                "status": status(c, layout),
                 "what": cells::describe(c),
             })
         })
@@ -108,11 +115,63 @@ fn write_plan(spec: &Spec, layout: &Layout, cells: &[Cell]) -> Result<(), CliErr
     let io = |e: std::io::Error| CliError::Failed(format!("{}: {e}", layout.out.display()));
     std::fs::create_dir_all(&layout.out).map_err(io)?;
     let path = layout.out.join("plan.json");
-    let tmp = layout
-        .out
-        .join(format!("plan.json.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, serde_json::to_string_pretty(&plan).expect("JSON")).map_err(io)?;
-    std::fs::rename(&tmp, &path).map_err(io)
+    let json = serde_json::to_string_pretty(&plan).expect("JSON");
+    cells::write_atomically(&path, json.as_bytes())
+        .map_err(|e| CliError::Failed(format!("{}: {e}", path.display())))
+}
+
+/// A cell's status in plans: `changed` for a finished run whose config
+/// differs from the spec's now (`run` refuses those), else the sweep's.
+fn status(cell: &Cell, layout: &Layout) -> &'static str {
+    if cells::config_change(cell, layout).is_some() {
+        "changed"
+    } else {
+        sweep::status(cell)
+    }
+}
+
+/// Refuses to present results of another config as the spec's: every
+/// finished run cell of this shard must have run the config the spec
+/// resolves to now.
+fn refuse_stale(cells: &[Cell], layout: &Layout, shard: Option<Shard>) -> Result<(), CliError> {
+    let stale: Vec<String> = cells
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| shard.is_none_or(|s| i % s.count == s.index))
+        .filter_map(|(_, c)| {
+            cells::config_change(c, layout).map(|changes| {
+                let shown: Vec<&str> = changes.iter().take(6).map(String::as_str).collect();
+                let more = changes.len().saturating_sub(shown.len());
+                format!(
+                    "  {}: {}{}",
+                    c.id,
+                    shown.join("; "),
+                    if more > 0 {
+                        format!("; and {more} more")
+                    } else {
+                        String::new()
+                    }
+                )
+            })
+        })
+        .collect();
+    if stale.is_empty() {
+        return Ok(());
+    }
+    let shown = stale.len().min(20);
+    Err(CliError::BadInput(format!(
+        "{}: {} finished cells ran another config than the spec gives now (then → now):\n{}{}\n\
+         Run the changed spec into another results dir (--out), or delete these cells' \
+         results (cells/<id>.done and their runs/ logs) to run them again.",
+        layout.out.display(),
+        stale.len(),
+        stale[..shown].join("\n"),
+        if stale.len() > shown {
+            format!("\n  … and {} more", stale.len() - shown)
+        } else {
+            String::new()
+        }
+    )))
 }
 
 fn stop_flag() -> Arc<AtomicBool> {
@@ -154,6 +213,8 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
             let _ = std::fs::remove_file(cells::failed_marker(c));
         }
     }
+    refuse_stale(&cells, &layout, shard)?;
+    set_aside_bad_batches(&cells, shard)?;
     write_plan(&spec, &layout, &cells)?;
     let todo = cells.iter().filter(|c| !cells::is_done(c)).count();
     eprintln!(
@@ -198,6 +259,26 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Checks the cached batches that this shard's unfinished runs will train
+/// on; a damaged or misnamed one is moved aside (`*.corrupt`) so that its
+/// batch cell generates it again, and the user is told.
+fn set_aside_bad_batches(cells: &[Cell], shard: Option<Shard>) -> Result<(), CliError> {
+    let mut seen = std::collections::BTreeSet::new();
+    for (i, c) in cells.iter().enumerate() {
+        let Work::Run(run) = &c.work else { continue };
+        if cells::is_done(c) || shard.is_some_and(|s| i % s.count != s.index) {
+            continue;
+        }
+        if seen.insert(run.batch.clone())
+            && let Some(message) = batch_gen::set_aside_if_bad(&run.batch)
+                .map_err(|e| CliError::Failed(e.to_string()))?
+        {
+            eprintln!("batchrl: {message}");
+        }
+    }
+    Ok(())
+}
+
 /// The sweep's summary and figures.
 fn finish(layout: &Layout) -> Result<(), CliError> {
     let summary = eval::write_summary(&layout.out).map_err(|e| CliError::Failed(e.to_string()))?;
@@ -214,6 +295,53 @@ fn finish(layout: &Layout) -> Result<(), CliError> {
     Ok(())
 }
 
+/// `plan`'s listing: a header, one line per cell, and a footer.
+pub(crate) fn listing(spec: &Spec, layout: &Layout, cells: &[Cell]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} at scale {}: {}",
+        spec.name, spec.scale, spec.description
+    );
+    let _ = writeln!(
+        s,
+        "{:<6}{:<11}{:<9}{:<60}needs",
+        "cell", "kind", "status", "id"
+    );
+    let mut done = 0;
+    let mut changed = 0;
+    for (i, c) in cells.iter().enumerate() {
+        let status = status(c, layout);
+        done += usize::from(status == "done" || status == "changed");
+        changed += usize::from(status == "changed");
+        let deps: Vec<String> = c.deps.iter().map(|d| d.to_string()).collect();
+        let _ = writeln!(
+            s,
+            "{:<6}{:<11}{:<9}{:<60}{}",
+            i,
+            cells::kind(c),
+            status,
+            c.id,
+            deps.join(",")
+        );
+    }
+    let _ = writeln!(
+        s,
+        "{} cells, {done} done; results in {}",
+        cells.len(),
+        layout.out.display()
+    );
+    if changed > 0 {
+        let _ = writeln!(
+            s,
+            "{changed} finished cells ran another config than the spec gives now: \
+             `batchrl run` refuses them (it names the keys); use another --out"
+        );
+    }
+    s
+}
+
 /// `batchrl plan`.
 pub fn plan(args: PlanArgs) -> Result<(), CliError> {
     let (spec, layout) = resolve(&args.target, &[])?;
@@ -228,31 +356,7 @@ pub fn plan(args: PlanArgs) -> Result<(), CliError> {
         );
         return Ok(());
     }
-    println!(
-        "{} at scale {}: {}",
-        spec.name, spec.scale, spec.description
-    );
-    println!(
-        "{:<6}{:<11}{:<9}{:<60}needs",
-        "cell", "kind", "status", "id"
-    );
-    for (i, c) in cells.iter().enumerate() {
-        let deps: Vec<String> = c.deps.iter().map(|d| d.to_string()).collect();
-        println!(
-            "{:<6}{:<11}{:<9}{:<60}{}",
-            i,
-            cells::kind(c),
-            sweep::status(c),
-            c.id,
-            deps.join(",")
-        );
-    }
-    let done = cells.iter().filter(|c| cells::is_done(c)).count();
-    println!(
-        "{} cells, {done} done; results in {}",
-        cells.len(),
-        layout.out.display()
-    );
+    print!("{}", listing(&spec, &layout, &cells));
     Ok(())
 }
 
@@ -346,13 +450,25 @@ pub fn inspect(path: &Path) -> Result<(), CliError> {
     Ok(())
 }
 
-/// `batchrl plot DIR [--out F]`.
+/// `batchrl plot DIR [--out F]`. Logs that cannot be read are left out of
+/// the figure and named on stderr, as `inspect` lists them.
 pub fn plot(dir: &Path, out: Option<&Path>) -> Result<(), CliError> {
+    let bad = |e: &dyn std::fmt::Display| CliError::BadInput(e.to_string());
+    let results = eval::load_results(dir).map_err(|e| bad(&e))?;
     let written = match out {
-        Some(out) => eval::plot_results(dir, out),
-        None => eval::plot_results_default(dir),
+        Some(out) => vec![out.to_path_buf()],
+        None => eval::default_figure_paths(&results).to_vec(),
+    };
+    for f in &written {
+        eval::render(&results, f).map_err(|e| bad(&e))?;
     }
-    .map_err(|e| CliError::BadInput(e.to_string()))?;
+    for cell in &results.cells {
+        for agent in &cell.agents {
+            for (_, _, e) in &agent.unreadable {
+                eprintln!("batchrl: warning: left out of the figure: {e}");
+            }
+        }
+    }
     for f in written {
         println!("{}", f.display());
     }

@@ -29,9 +29,9 @@ struct SpecFile {
     name: Spanned<String>,
     #[serde(default)]
     description: String,
-    envs: Vec<Spanned<String>>,
-    batches: Vec<Spanned<String>>,
-    agents: Vec<AgentEntry>,
+    envs: Spanned<Vec<Spanned<String>>>,
+    batches: Spanned<Vec<Spanned<String>>>,
+    agents: Spanned<Vec<AgentEntry>>,
     #[serde(default = "default_seeds")]
     seeds: Spanned<Vec<u64>>,
     #[serde(default = "default_iterations")]
@@ -63,16 +63,16 @@ struct ScaleFile {
     #[serde(default)]
     description: Option<String>,
     #[serde(default)]
-    envs: Option<Vec<Spanned<String>>>,
+    envs: Option<Spanned<Vec<Spanned<String>>>>,
     #[serde(default)]
-    batches: Option<Vec<Spanned<String>>>,
+    batches: Option<Spanned<Vec<Spanned<String>>>>,
     #[serde(default)]
     seeds: Option<Spanned<Vec<u64>>>,
     #[serde(default)]
     iterations: Option<Spanned<u64>>,
     /// A subset of the spec's agents, by label.
     #[serde(default)]
-    agents: Option<Vec<Spanned<String>>>,
+    agents: Option<Spanned<Vec<Spanned<String>>>>,
     #[serde(default)]
     eval: EvalParams,
     #[serde(default)]
@@ -182,9 +182,38 @@ pub struct Spec {
     pub eval: EvalConfig,
 }
 
+/// The largest spec read: specs are a few kilobytes, and a path such as
+/// `/dev/zero` must not be read forever.
+pub const MAX_SPEC_BYTES: u64 = 1 << 20;
+
+/// A spec's text: a regular file of at most [`MAX_SPEC_BYTES`], in UTF-8.
+pub(crate) fn read_text(path: &Path) -> Result<String, CliError> {
+    use std::io::Read;
+    let bad = |what: String| CliError::BadInput(format!("{}: {what}", path.display()));
+    let meta = std::fs::metadata(path).map_err(|e| bad(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(bad("not a regular file (a spec is a TOML file)".into()));
+    }
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_SPEC_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| bad(e.to_string()))?;
+    if bytes.len() as u64 > MAX_SPEC_BYTES {
+        return Err(bad(format!(
+            "larger than {} KiB; a spec is a short TOML file",
+            MAX_SPEC_BYTES >> 10
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        bad(format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.utf8_error().valid_up_to()
+        ))
+    })
+}
+
 fn read(path: &Path) -> Result<(String, SpecFile), CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::BadInput(format!("{}: {e}", path.display())))?;
+    let text = read_text(path)?;
     let file: SpecFile = toml::from_str(&text).map_err(|e| {
         let at = e
             .span()
@@ -209,11 +238,17 @@ fn read(path: &Path) -> Result<(String, SpecFile), CliError> {
                     .then(|| format!("`{quoted}`: "))
             })
             .unwrap_or_default();
-        CliError::BadInput(format!(
-            "{}{at}: {key}{}",
-            path.display(),
-            e.message().trim()
-        ))
+        let message = e.message().trim();
+        // toml reads an integer beyond i64 as i128 and says so in its terms.
+        let message = if message.contains("as i128") {
+            format!(
+                "{message}: the number is beyond TOML's integer range (at most {})",
+                i64::MAX
+            )
+        } else {
+            message.to_string()
+        };
+        CliError::BadInput(format!("{}{at}: {key}{message}", path.display()))
     })?;
     Ok((text, file))
 }
@@ -267,21 +302,55 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         })?),
     };
 
+    // NaN and infinities are caught here, with their key: TOML has them
+    // (`nan`, `inf`), JSON, which configs go through, has not, and a range
+    // check compares false with NaN.
+    if let Ok(mut all) = toml::from_str::<toml::Table>(&text) {
+        all.remove("agents");
+        if let Some(key) = non_finite(&toml::Value::Table(all)) {
+            let leaf = key.rsplit('.').next().unwrap_or(&key);
+            let at = text
+                .lines()
+                .scan(0, |offset, line| {
+                    let start = *offset;
+                    *offset += line.len() + 1;
+                    Some((start, line))
+                })
+                .find(|(_, line)| {
+                    line.contains(leaf) && (line.contains("nan") || line.contains("inf"))
+                })
+                .map_or(0, |(start, _)| start);
+            return Err(ctx.err(at..at + 1, &key, "not a finite number"));
+        }
+    }
     let name = file.name.get_ref().clone();
-    if name.is_empty()
-        || !name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-    {
+    if !is_name(&name) {
         return Err(ctx.err(
             file.name.span(),
             "name",
             "must be a non-empty name of letters, digits, '-' and '_'",
         ));
     }
-    let envs = overrides
+    for name in file.scales.keys() {
+        if !is_name(name) {
+            let at = text
+                .find(&format!("\"{name}\""))
+                .map(|i| i + 1)
+                .or_else(|| text.find(&format!("scales.{name}")))
+                .unwrap_or(0);
+            return Err(ctx.err(
+                at..at + 1,
+                &format!("scales.{name}"),
+                "a scale's name must be letters, digits, '-' and '_' (it names a results dir)",
+            ));
+        }
+    }
+    let envs_spanned = overrides
         .and_then(|o| o.envs.clone())
         .unwrap_or_else(|| file.envs.clone());
+    let envs_span = envs_spanned.span();
+    let envs = envs_spanned.into_inner();
+    no_duplicates(&ctx, "envs", &envs)?;
     for env in &envs {
         if !mjenv::TASK_NAMES.contains(&env.get_ref().as_str()) {
             return Err(ctx.err(
@@ -296,19 +365,24 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         }
     }
     if envs.is_empty() {
-        return Err(ctx.err(0..0, "envs", "lists no env"));
+        return Err(ctx.err(envs_span, "envs", "lists no env"));
     }
     let batch_names = overrides
         .and_then(|o| o.batches.clone())
         .unwrap_or_else(|| file.batches.clone());
-    if batch_names.is_empty() {
-        return Err(ctx.err(0..0, "batches", "lists no batch type"));
+    if batch_names.get_ref().is_empty() {
+        return Err(ctx.err(batch_names.span(), "batches", "lists no batch type"));
     }
+    let batch_names = batch_names.into_inner();
+    no_duplicates(&ctx, "batches", &batch_names)?;
     let seeds = overrides
         .and_then(|o| o.seeds.clone())
         .unwrap_or_else(|| file.seeds.clone());
     if seeds.get_ref().is_empty() {
         return Err(ctx.err(seeds.span(), "seeds", "lists no seed"));
+    }
+    if let Some(twice) = first_repeat(seeds.get_ref()) {
+        return Err(ctx.err(seeds.span(), "seeds", format!("seed {twice} appears twice")));
     }
     let iterations = overrides
         .and_then(|o| o.iterations.clone())
@@ -351,16 +425,33 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
     }
 
     let mut agents = Vec::new();
-    for entry in &file.agents {
+    if file.agents.get_ref().is_empty() {
+        return Err(ctx.err(file.agents.span(), "agents", "lists no agent"));
+    }
+    for entry in file.agents.get_ref() {
         let label = entry.name.get_ref().clone();
-        if label.is_empty() {
-            return Err(ctx.err(entry.name.span(), "agents.name", "is empty"));
-        }
+        check_label(&ctx, &entry.name)?;
         if agents.iter().any(|a: &AgentSpec| a.label == label) {
             return Err(ctx.err(
                 entry.name.span(),
                 "agents.name",
                 format!("'{label}' appears twice"),
+            ));
+        }
+        if let Some(other) = agents
+            .iter()
+            .find(|a: &&AgentSpec| crate::cells::slug(&a.label) == crate::cells::slug(&label))
+        {
+            return Err(ctx.err(
+                entry.name.span(),
+                "agents.name",
+                format!(
+                    "'{label}' and '{}' would share the results dir '{}' (labels name \
+                     files: characters other than letters, digits, '-', '_', '.' and '=' \
+                     become '_'); rename one",
+                    other.label,
+                    crate::cells::slug(&label)
+                ),
             ));
         }
         let (algo, algo_span) = match &entry.algo {
@@ -381,16 +472,25 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
             Some(c) => (c.get_ref().clone(), c.span()),
             None => (toml::Table::new(), entry.name.span()),
         };
+        if let Some(key) = non_finite(&toml::Value::Table(settings.clone())) {
+            return Err(ctx.err(
+                span,
+                &format!("agents.config ({label}).{key}"),
+                "not a finite number",
+            ));
+        }
         let json = serde_json::to_value(&settings)
             .map_err(|e| ctx.err(span.clone(), "agents.config", e))?;
         let config = AgentConfig::parse(&algo, json)
             .map_err(|e| ctx.err(span, &format!("agents.config ({label})"), e))?;
         agents.push(AgentSpec { label, config });
     }
-    if agents.is_empty() {
-        return Err(ctx.err(0..0, "agents", "lists no agent"));
-    }
     if let Some(subset) = overrides.and_then(|o| o.agents.as_ref()) {
+        if subset.get_ref().is_empty() {
+            return Err(ctx.err(subset.span(), "agents", "lists no agent"));
+        }
+        let subset = subset.get_ref();
+        no_duplicates(&ctx, "agents", subset)?;
         for wanted in subset {
             if !agents.iter().any(|a| &a.label == wanted.get_ref()) {
                 let labels: Vec<&str> = agents.iter().map(|a| a.label.as_str()).collect();
@@ -405,11 +505,11 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
                 ));
             }
         }
-        if subset.is_empty() {
-            return Err(ctx.err(0..0, "agents", "lists no agent"));
-        }
         agents.retain(|a| subset.iter().any(|w| w.get_ref() == &a.label));
     }
+
+    let env_names: Vec<String> = envs.iter().map(|e| e.get_ref().clone()).collect();
+    check_memory(&ctx, &env_names, &batches)?;
 
     Ok(Spec {
         path: path.to_path_buf(),
@@ -425,6 +525,207 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         iterations: iterations.into_inner(),
         eval,
     })
+}
+
+/// A spec's or scale's name, which names a results dir: 1 to 64 letters,
+/// digits, `-` and `_`.
+fn is_name(name: &str) -> bool {
+    (1..=64).contains(&name.len())
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+/// The longest agent label: it names a directory and, within a cell's
+/// marker name, a file, which most file systems cap at 255 bytes.
+pub const MAX_LABEL_CHARS: usize = 100;
+
+/// An agent label: not empty, at most [`MAX_LABEL_CHARS`], and naming a
+/// directory under the results dir (not `.` or `..`).
+fn check_label(ctx: &Ctx<'_>, name: &Spanned<String>) -> Result<(), CliError> {
+    let label = name.get_ref();
+    let problem = if label.is_empty() {
+        Some("is empty".to_string())
+    } else if label.chars().count() > MAX_LABEL_CHARS {
+        Some(format!(
+            "is {} characters long; a label names files, so at most {MAX_LABEL_CHARS}",
+            label.chars().count()
+        ))
+    } else if crate::cells::slug(label).chars().all(|c| c == '.') {
+        Some(format!("'{label}' would name no directory of its own"))
+    } else {
+        None
+    };
+    match problem {
+        Some(p) => Err(ctx.err(name.span(), "agents.name", p)),
+        None => Ok(()),
+    }
+}
+
+/// The first value of a list that appears again.
+fn first_repeat<T: PartialEq>(values: &[T]) -> Option<&T> {
+    values
+        .iter()
+        .enumerate()
+        .find(|(i, v)| values[..*i].contains(v))
+        .map(|(_, v)| v)
+}
+
+/// A list of names may not name one twice.
+fn no_duplicates(ctx: &Ctx<'_>, key: &str, names: &[Spanned<String>]) -> Result<(), CliError> {
+    let plain: Vec<&String> = names.iter().map(Spanned::get_ref).collect();
+    match names
+        .iter()
+        .enumerate()
+        .find(|(i, n)| plain[..*i].contains(&n.get_ref()))
+    {
+        Some((_, twice)) => Err(ctx.err(
+            twice.span(),
+            key,
+            format!("'{}' appears twice", twice.get_ref()),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The dotted key of the first NaN or infinity in a TOML value (TOML writes
+/// them `nan` and `inf`; JSON, which configs go through, has neither).
+fn non_finite(value: &toml::Value) -> Option<String> {
+    match value {
+        toml::Value::Float(f) if !f.is_finite() => Some(String::new()),
+        toml::Value::Table(t) => t.iter().find_map(|(k, v)| {
+            non_finite(v).map(|rest| {
+                if rest.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{k}.{rest}")
+                }
+            })
+        }),
+        toml::Value::Array(a) => a.iter().enumerate().find_map(|(i, v)| {
+            non_finite(v).map(|rest| {
+                if rest.is_empty() {
+                    format!("[{i}]")
+                } else {
+                    format!("[{i}].{rest}")
+                }
+            })
+        }),
+        _ => None,
+    }
+}
+
+/// The byte offset of the first line setting `key` (`key =` or `key=`), or 0.
+fn locate(text: &str, key: &str) -> usize {
+    let mut offset = 0;
+    for line in text.lines() {
+        if let Some(i) = line.find(key)
+            && line[i + key.len()..].trim_start().starts_with('=')
+        {
+            return offset + i;
+        }
+        offset += line.len() + 1;
+    }
+    0
+}
+
+/// The most transitions a batch or behavioural run may have: indices and
+/// episode counters are 32-bit in the file format.
+pub const MAX_TRANSITIONS: u64 = u32::MAX as u64;
+
+/// Bytes one transition of a `obs`-by-`act` task takes in memory: obs,
+/// next_obs, action and reward in f32, a done flag, an episode and a step index.
+fn transition_bytes(obs: usize, act: usize) -> u64 {
+    (4 * (2 * obs + act + 1) + 1 + 8) as u64
+}
+
+/// A readable size.
+fn bytes_text(bytes: f64) -> String {
+    let units = ["B", "KiB", "MiB", "GiB", "TiB", "PiB"];
+    let mut value = bytes;
+    let mut unit = 0;
+    while value >= 1024.0 && unit + 1 < units.len() {
+        value /= 1024.0;
+        unit += 1;
+    }
+    format!("{value:.1} {}", units[unit])
+}
+
+/// This machine's memory (MemTotal), if known.
+fn machine_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let kib: u64 = info
+        .lines()
+        .find_map(|l| l.strip_prefix("MemTotal:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kib * 1024)
+}
+
+/// Every batch, and every behavioural run's buffer, must fit: a count
+/// beyond the format's range, or one whose transitions alone exceed this
+/// machine's memory, is refused at plan time with the size it would need,
+/// rather than aborting a run when an allocation fails.
+fn check_memory(ctx: &Ctx<'_>, envs: &[String], batches: &[BatchKind]) -> Result<(), CliError> {
+    let memory = machine_memory();
+    for kind in batches {
+        let (key, count) = match kind {
+            BatchKind::Final { behavioral } | BatchKind::Concurrent { behavioral } => {
+                ("behavioral.steps", behavioral.steps)
+            }
+            BatchKind::Imitation {
+                transitions,
+                expert,
+            }
+            | BatchKind::Imperfect {
+                transitions,
+                expert,
+                ..
+            } => {
+                if expert.behavioral.steps > *transitions {
+                    ("behavioral.steps", expert.behavioral.steps)
+                } else {
+                    ("transitions", *transitions)
+                }
+            }
+            BatchKind::Random { transitions } => ("transitions", *transitions),
+        };
+        let full_key = if key == "transitions" {
+            format!("batch.{}.transitions", kind.name())
+        } else {
+            format!("batch.{key}")
+        };
+        let at = locate(ctx.text, key.rsplit('.').next().unwrap_or(key));
+        if count > MAX_TRANSITIONS {
+            return Err(ctx.err(
+                at..at + 1,
+                &full_key,
+                format!("{count} is more than a batch holds ({MAX_TRANSITIONS})"),
+            ));
+        }
+        for env in envs {
+            let spec = mjenv::make(env)?.spec().clone();
+            let need = count.saturating_mul(transition_bytes(spec.obs_dim, spec.act_dim));
+            if let Some(have) = memory
+                && need > have
+            {
+                return Err(ctx.err(
+                    at..at + 1,
+                    &full_key,
+                    format!(
+                        "{count} transitions of {env} need about {} of memory; this \
+                         machine has {}",
+                        bytes_text(need as f64),
+                        bytes_text(have as f64)
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The later of two overrides (the scale's over the file's).

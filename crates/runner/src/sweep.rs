@@ -277,11 +277,9 @@ fn run_cell(cell: &Cell, layout: &Layout, stop: &AtomicBool, bars: &Bars) -> Res
                     if let Some(dir) = cell.done_marker.parent() {
                         std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
                     }
-                    let note = format!(
-                        "{}\nevaluation share of wall time: {eval_share:.3}\n",
-                        log.display()
-                    );
-                    std::fs::write(&cell.done_marker, note).map_err(|e| e.to_string())?;
+                    let record = crate::cells::done_record(config, &log, eval_share);
+                    crate::cells::write_atomically(&cell.done_marker, record.as_bytes())
+                        .map_err(|e| format!("{}: {e}", cell.done_marker.display()))?;
                     task.finish(&format!(
                         "done (evaluation {:.1}% of wall time)",
                         100.0 * eval_share

@@ -53,8 +53,7 @@ impl ToySettings {
 }
 
 fn load(path: &Path, scale: &str) -> Result<ToyConfig, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::BadInput(format!("{}: {e}", path.display())))?;
+    let text = crate::spec::read_text(path)?;
     let file: ToyFile = toml::from_str(&text).map_err(|e| {
         let at = e
             .span()
