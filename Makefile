@@ -5,19 +5,24 @@ SCALE ?= quick
 JOBS ?=
 JOBS_FLAG := $(if $(JOBS),--jobs $(JOBS),)
 
-.PHONY: setup build test test-next-path run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures reference slurm-check
+.PHONY: setup python build test test-next-path run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures reference slurm-check
 
 ## setup: download the PyPI wheel mujoco==3.17.0, check it, extract libmujoco into .mujoco/lib
 setup:
 	@scripts/setup-mujoco.sh
 
+## python: the tests' Python packages (tests/requirements.txt, pinned) in .venv/ (idempotent, offline when done)
+python: setup
+	@scripts/setup-python.sh
+
 ## build: the release binary target/release/batchrl
 build: setup
 	$(CARGO) build --release --locked -p runner
 
-## test: every unit, integration and end-to-end test (optimised build)
-test: build
-	$(CARGO) test --release --locked --workspace
+## test: every unit, integration and end-to-end test (optimised build); the
+## tests that read logs with the Python packages get .venv's interpreter
+test: build python
+	BATCHRL_PYTHON=$(CURDIR)/.venv/bin/python $(CARGO) test --release --locked --workspace
 
 ## test-next-path: the nn and agents tests on the next f32 kernel path below the one this CPU picks
 test-next-path: build

@@ -50,3 +50,30 @@ pub fn spec_path(name: &str) -> PathBuf {
 pub fn arg(path: &std::path::Path) -> &str {
     path.to_str().expect("a UTF-8 path")
 }
+
+/// The Python interpreter of the tests' pinned packages (tests/requirements.txt):
+/// `$BATCHRL_PYTHON`, which `make test` sets to the `.venv/` it installs.
+///
+/// # Panics
+/// When the variable is unset: a test that needs Python fails, saying how
+/// to run it, rather than passing without having run.
+pub fn python() -> PathBuf {
+    match std::env::var_os("BATCHRL_PYTHON") {
+        Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ => panic!(
+            "BATCHRL_PYTHON is not set: this test runs the Python packages pinned in \
+             tests/requirements.txt. Run `make test` (it installs them into .venv/ and sets \
+             BATCHRL_PYTHON), or set BATCHRL_PYTHON=$PWD/.venv/bin/python after \
+             `scripts/setup-python.sh`."
+        ),
+    }
+}
+
+/// A script of `tests/python/`.
+pub fn python_script(name: &str) -> PathBuf {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("python")
+        .join(name);
+    assert!(path.is_file(), "{} is missing", path.display());
+    path
+}

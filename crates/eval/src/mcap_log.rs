@@ -75,6 +75,21 @@ pub enum LogError {
         /// The topic.
         topic: String,
     },
+    /// A log to resume does not hold the evaluation its checkpoint was taken
+    /// at (it was cut short of it or replaced by an older copy): resuming
+    /// would leave a gap, so the run must start again.
+    #[error(
+        "{path}: holds no evaluation at iteration {checkpoint}, where its checkpoint was taken{}",
+        reached.map(|r| format!(" (its last is at iteration {r})")).unwrap_or_default()
+    )]
+    BehindCheckpoint {
+        /// The run log.
+        path: PathBuf,
+        /// The checkpoint's iteration.
+        checkpoint: u64,
+        /// The last evaluation the log holds, if any.
+        reached: Option<u64>,
+    },
     /// The `run` metadata record lacks a key or holds an unparsable value.
     #[error("{path}: metadata record `run`: {message}")]
     Metadata {
@@ -455,8 +470,33 @@ impl RunLog {
     /// `/behavioral/return` messages are kept whatever their iteration: a run
     /// logs the batch's whole behavioural curve when it starts, not as it goes.
     /// The copy is written beside the file and renamed over it once flushed.
+    ///
+    /// # Errors
+    /// [`LogError::BehindCheckpoint`] when the readable prefix lacks the
+    /// evaluation (`/eval/return` and `/value/true`) at `through_iteration`,
+    /// which a checkpoint is only taken after: the log lost messages the
+    /// resumed run would not write again. The file is left as it was.
     pub fn resume(path: &Path, meta: &RunMeta, through_iteration: u64) -> Result<Self, LogError> {
-        let old = RunLogReader::open(path)?;
+        let behind = |reached| LogError::BehindCheckpoint {
+            path: path.to_owned(),
+            checkpoint: through_iteration,
+            reached,
+        };
+        let old = match RunLogReader::open(path) {
+            Err(LogError::NotMcap { .. }) => return Err(behind(None)),
+            other => other?,
+        };
+        let evaluated = old
+            .eval_return
+            .iter()
+            .any(|m| m.iteration == through_iteration)
+            && old
+                .true_value
+                .iter()
+                .any(|m| m.iteration == through_iteration);
+        if !evaluated {
+            return Err(behind(old.eval_return.iter().map(|m| m.iteration).max()));
+        }
         let tmp = path.with_extension("mcap.resume");
         let mut log = Self::create(&tmp, meta)?;
         for (topic, sequence, log_time, data) in old.raw {

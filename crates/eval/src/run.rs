@@ -155,6 +155,9 @@ fn ckpt_err(path: &Path) -> impl Fn(String) -> RunError + '_ {
 /// Runs (or resumes) one cell, logging to `log_path`, checkpointing to
 /// `checkpoint_path` at every evaluation; `stop` ends it early (resumable),
 /// `on_status` follows every iteration. Removes the checkpoint when finished.
+/// A log that lacks the evaluation its checkpoint was taken at
+/// ([`LogError::BehindCheckpoint`]) is not resumed: the run starts again
+/// from iteration 0, with a warning.
 ///
 /// # Errors
 /// If the batch, the agent, an evaluation, the log or a checkpoint fails.
@@ -196,9 +199,10 @@ pub fn execute(
         extra,
     };
 
-    let mut last_return;
+    let mut last_return = None;
     let mut loss_sums: BTreeMap<&'static str, f64> = BTreeMap::new();
-    let (mut log, start) = if checkpoint_path.is_file() && log_path.is_file() {
+    let mut resumed = None;
+    if checkpoint_path.is_file() && log_path.is_file() {
         let ckpt = Checkpoint::load(checkpoint_path)
             .map_err(|e| ckpt_err(checkpoint_path)(e.to_string()))?;
         agent.restore(&ckpt)?;
@@ -212,30 +216,50 @@ pub fn execute(
             })?;
         evaluator.set_rng(rng);
         let iteration = agent.iterations();
-        last_return = ckpt.metadata("last_return").and_then(|v| v.parse().ok());
-        (RunLog::resume(log_path, &meta, iteration)?, iteration)
-    } else {
-        let mut log = RunLog::create(log_path, &meta)?;
-        let h = batch.header();
-        log.log(&BatchInfo {
-            iteration: 0,
-            transitions: h.transitions,
-            episodes: h.episodes,
-            mean_episode_return: h.mean_episode_return,
-        })?;
-        if config.batch_kind == "concurrent" {
-            for &(step, mean) in &h.behavioral_curve {
-                log.log(&BehavioralReturn {
-                    iteration: step,
-                    mean,
-                })?;
+        match RunLog::resume(log_path, &meta, iteration) {
+            Ok(log) => {
+                last_return = ckpt.metadata("last_return").and_then(|v| v.parse().ok());
+                resumed = Some((log, iteration));
             }
+            // The log lost what came before the checkpoint: only a run from
+            // the start gives the uninterrupted run's log.
+            Err(e @ LogError::BehindCheckpoint { .. }) => {
+                log::warn!("{e}: running it again from the start");
+                std::fs::remove_file(checkpoint_path)
+                    .map_err(|e| ckpt_err(checkpoint_path)(e.to_string()))?;
+                agent = config
+                    .agent
+                    .build(dims, agent_seed(&config.agent, config.seed))?;
+                evaluator = Evaluator::new(&config.env, config.seed, &config.eval)?;
+            }
+            Err(e) => return Err(e.into()),
         }
-        let r = evaluate_returns(&mut evaluator, agent.as_mut(), &batch, 0, &mut log)?;
-        last_return = Some(r);
-        log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, 0))?;
-        log.flush()?;
-        (log, 0)
+    }
+    let (mut log, start) = match resumed {
+        Some(resumed) => resumed,
+        None => {
+            let mut log = RunLog::create(log_path, &meta)?;
+            let h = batch.header();
+            log.log(&BatchInfo {
+                iteration: 0,
+                transitions: h.transitions,
+                episodes: h.episodes,
+                mean_episode_return: h.mean_episode_return,
+            })?;
+            if config.batch_kind == "concurrent" {
+                for &(step, mean) in &h.behavioral_curve {
+                    log.log(&BehavioralReturn {
+                        iteration: step,
+                        mean,
+                    })?;
+                }
+            }
+            let r = evaluate_returns(&mut evaluator, agent.as_mut(), &batch, 0, &mut log)?;
+            last_return = Some(r);
+            log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, 0))?;
+            log.flush()?;
+            (log, 0)
+        }
     };
 
     let b = batch.buffer();

@@ -322,6 +322,41 @@ fn resume_keeps_the_prefix_through_the_checkpoint_and_continues_sequences() {
 }
 
 #[test]
+fn resume_refuses_a_log_that_lacks_its_checkpoints_evaluation() {
+    let dir = temp_dir("behind");
+    let path = dir.join("seed0.mcap");
+    write_log(&path, 2, false); // evaluations at 0 and 5000
+    let before = std::fs::read(&path).unwrap();
+    let e = RunLog::resume(&path, &meta(), 10_000)
+        .err()
+        .expect("refused");
+    assert!(
+        matches!(
+            e,
+            LogError::BehindCheckpoint {
+                checkpoint: 10_000,
+                reached: Some(5000),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("seed0.mcap"), "{e}");
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        before,
+        "the log is left as it was"
+    );
+    std::fs::write(&path, b"").unwrap();
+    let e = RunLog::resume(&path, &meta(), 5000).err().expect("refused");
+    assert!(
+        matches!(e, LogError::BehindCheckpoint { reached: None, .. }),
+        "{e}"
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
 fn errors_name_the_file() {
     let dir = temp_dir("errors");
     let missing = dir.join("missing.mcap");
