@@ -20,6 +20,7 @@ mod evaluate;
 mod format;
 mod generate;
 pub mod npz;
+pub mod output;
 mod progress;
 mod recorder;
 mod spec;
@@ -28,6 +29,7 @@ pub use buffer::{BufferDims, Prefix, ReplayBuffer, Transition};
 pub use evaluate::{Rollouts, episode_returns, eval_reset_seeds, mean_std};
 pub use format::{BatchError, BatchFile, BatchHeader, Column, FORMAT_VERSION, MAGIC, write_batch};
 pub use generate::{BehavioralOutcome, Cache, rank_experts, replay_concurrent, train_behavioral};
+pub use output::{Output, OutputError};
 pub use progress::{Progress, Silent};
 pub use spec::{BATCH_KINDS, BatchCell, BatchKind, BehavioralCell, BehavioralConfig, ExpertConfig};
 

@@ -8,6 +8,7 @@ use ndarray::{Array1, Array2};
 use ndarray_npy::{NpzReader, NpzWriter};
 
 use crate::format::{BatchError, BatchFile};
+use crate::output::{Output, OutputError};
 
 /// The arrays an export holds, in order: `obs`, `action`, `reward`,
 /// `next_obs`, `not_done` (u8, 0 only for a true terminal), `episode`, `t`
@@ -22,6 +23,9 @@ pub enum NpzError {
     /// The batch could not be read.
     #[error(transparent)]
     Batch(#[from] BatchError),
+    /// The output path is unusable, or writing to it failed.
+    #[error(transparent)]
+    Output(#[from] OutputError),
     /// The archive could not be written or read.
     #[error("{path}: {message}")]
     Npz {
@@ -44,7 +48,9 @@ fn matrix<T: Clone>(values: Vec<T>, cols: usize) -> Array2<T> {
     Array2::from_shape_vec((rows, cols), values).expect("a row-major matrix")
 }
 
-/// Writes every field of `batch` into the `.npz` archive `out` (atomically).
+/// Writes every field of `batch` into the `.npz` archive `out` (through
+/// [`Output`]: a regular file is replaced whole, a device or FIFO written
+/// through, a symlink's target written).
 ///
 /// # Errors
 /// If the batch's states cannot be read or the archive cannot be written.
@@ -52,38 +58,31 @@ pub fn export(batch: &BatchFile, out: &Path) -> Result<(), NpzError> {
     let b = batch.buffer();
     let n = b.len();
     let dims = batch.header().dims;
-    let tmp = out.with_extension("npz.tmp");
     let e = npz_err(out);
-    let result = (|| {
-        let file = File::create(&tmp).map_err(|err| e(err.to_string()))?;
-        let mut npz = NpzWriter::new(file);
-        let w = |r: Result<(), ndarray_npy::WriteNpzError>| r.map_err(|err| e(err.to_string()));
-        let rows =
-            |i: usize, f: &dyn Fn(usize) -> Vec<f32>| -> Vec<f32> { (0..i).flat_map(f).collect() };
-        w(npz.add_array("obs", &matrix(rows(n, &|i| b.obs(i).to_vec()), dims.obs)))?;
-        w(npz.add_array(
-            "action",
-            &matrix(rows(n, &|i| b.action(i).to_vec()), dims.action),
-        ))?;
-        w(npz.add_array("reward", &Array1::from_iter((0..n).map(|i| b.reward(i)))))?;
-        w(npz.add_array(
-            "next_obs",
-            &matrix(rows(n, &|i| b.next_obs(i).to_vec()), dims.obs),
-        ))?;
-        w(npz.add_array(
-            "not_done",
-            &Array1::from_iter((0..n).map(|i| u8::from(b.not_done(i)))),
-        ))?;
-        w(npz.add_array("episode", &Array1::from_iter((0..n).map(|i| b.episode(i)))))?;
-        w(npz.add_array("t", &Array1::from_iter((0..n).map(|i| b.t(i)))))?;
-        w(npz.add_array("state", &matrix(batch.all_states()?, dims.state)))?;
-        npz.finish().map_err(|err| e(err.to_string()))?;
-        std::fs::rename(&tmp, out).map_err(|err| e(err.to_string()))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    let mut output = Output::create_seekable(out)?;
+    let mut npz = NpzWriter::new(&mut output);
+    let w = |r: Result<(), ndarray_npy::WriteNpzError>| r.map_err(|err| e(err.to_string()));
+    let rows =
+        |i: usize, f: &dyn Fn(usize) -> Vec<f32>| -> Vec<f32> { (0..i).flat_map(f).collect() };
+    w(npz.add_array("obs", &matrix(rows(n, &|i| b.obs(i).to_vec()), dims.obs)))?;
+    w(npz.add_array(
+        "action",
+        &matrix(rows(n, &|i| b.action(i).to_vec()), dims.action),
+    ))?;
+    w(npz.add_array("reward", &Array1::from_iter((0..n).map(|i| b.reward(i)))))?;
+    w(npz.add_array(
+        "next_obs",
+        &matrix(rows(n, &|i| b.next_obs(i).to_vec()), dims.obs),
+    ))?;
+    w(npz.add_array(
+        "not_done",
+        &Array1::from_iter((0..n).map(|i| u8::from(b.not_done(i)))),
+    ))?;
+    w(npz.add_array("episode", &Array1::from_iter((0..n).map(|i| b.episode(i)))))?;
+    w(npz.add_array("t", &Array1::from_iter((0..n).map(|i| b.t(i)))))?;
+    w(npz.add_array("state", &matrix(batch.all_states()?, dims.state)))?;
+    npz.finish().map_err(|err| e(err.to_string()))?;
+    Ok(output.commit()?)
 }
 
 /// The arrays of an exported archive, read back (for tests and tools).

@@ -71,7 +71,7 @@ pub fn run(cmd: BatchCommand) -> Result<(), CliError> {
         }
         BatchCommand::Export { file, npz } => {
             let batch = open(&file)?;
-            batch_gen::npz::export(&batch, &npz).map_err(|e| CliError::BadInput(e.to_string()))?;
+            batch_gen::npz::export(&batch, &npz)?;
             eprintln!(
                 "wrote {} transitions of {} to {} (arrays: {})",
                 batch.buffer().len(),

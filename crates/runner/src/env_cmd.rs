@@ -8,6 +8,8 @@ use mjenv::{Env, EnvSpec, TASK_NAMES, make};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use batch_gen::Output;
+
 use crate::error::CliError;
 
 #[derive(Subcommand)]
@@ -120,8 +122,9 @@ fn describe(s: &EnvSpec) -> String {
     text
 }
 
-/// Writes one episode to `out` (atomically: a temp file renamed into place)
-/// and returns the number of steps written.
+/// Writes one episode to `out` (through [`Output`]: a regular file is
+/// replaced whole, a device or FIFO written through, a symlink's target
+/// written) and returns the number of steps written.
 fn rollout(
     env: &mut dyn Env,
     seed: u64,
@@ -129,25 +132,14 @@ fn rollout(
     policy: Policy,
     out: &Path,
 ) -> Result<usize, CliError> {
-    let tmp = out.with_extension("csv.tmp");
-    let result = write_rollout(env, seed, steps, policy, out, &tmp);
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
-
-fn write_rollout(
-    env: &mut dyn Env,
-    seed: u64,
-    steps: usize,
-    policy: Policy,
-    out: &Path,
-    tmp: &Path,
-) -> Result<usize, CliError> {
     let spec = env.spec().clone();
-    let io_err = |e: std::io::Error| CliError::BadInput(format!("{}: {e}", out.display()));
-    let mut w = std::io::BufWriter::new(std::fs::File::create(tmp).map_err(io_err)?);
+    let mut w = Output::create(out)?;
+    let io_err = |e: std::io::Error| {
+        CliError::from(batch_gen::OutputError::Write {
+            path: out.to_owned(),
+            source: e,
+        })
+    };
 
     let mut header = vec!["t".to_string()];
     header.extend((0..spec.nq).map(|i| format!("qpos_{i}")));
@@ -199,8 +191,6 @@ fn write_rollout(
             break;
         }
     }
-    w.flush().map_err(io_err)?;
-    drop(w);
-    std::fs::rename(tmp, out).map_err(io_err)?;
+    w.commit()?;
     Ok(written)
 }

@@ -29,3 +29,25 @@ impl From<mjenv::EnvError> for CliError {
         }
     }
 }
+
+impl From<batch_gen::OutputError> for CliError {
+    /// A path that cannot be written is bad input; a write that fails part
+    /// way (a full disk) is a failure.
+    fn from(e: batch_gen::OutputError) -> Self {
+        if e.is_bad_path() {
+            CliError::BadInput(e.to_string())
+        } else {
+            CliError::Failed(e.to_string())
+        }
+    }
+}
+
+impl From<batch_gen::npz::NpzError> for CliError {
+    fn from(e: batch_gen::npz::NpzError) -> Self {
+        match e {
+            batch_gen::npz::NpzError::Output(e) => e.into(),
+            batch_gen::npz::NpzError::Batch(_) => CliError::BadInput(e.to_string()),
+            batch_gen::npz::NpzError::Npz { .. } => CliError::Failed(e.to_string()),
+        }
+    }
+}

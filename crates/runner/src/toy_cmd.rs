@@ -105,10 +105,13 @@ pub fn run(
     print!("{text}");
     if let Some(out) = out {
         let io = |e: std::io::Error| CliError::BadInput(format!("{}: {e}", out.display()));
-        if let Some(dir) = out.parent() {
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        std::fs::write(out, text).map_err(io)?;
+        let mut file = batch_gen::Output::create(out)?;
+        std::io::Write::write_all(&mut file, text.as_bytes())
+            .map_err(|e| CliError::from(file.write_error(e)))?;
+        file.commit()?;
     }
     Ok(())
 }
