@@ -20,6 +20,7 @@ mod evaluate;
 mod format;
 mod generate;
 pub mod npz;
+pub mod output;
 mod progress;
 mod recorder;
 mod spec;
@@ -31,6 +32,7 @@ pub use generate::{
     BehavioralOutcome, Cache, open_cached, rank_experts, replay_concurrent, set_aside_if_bad,
     train_behavioral,
 };
+pub use output::{Output, OutputError};
 pub use progress::{Progress, Silent};
 pub use spec::{BATCH_KINDS, BatchCell, BatchKind, BehavioralCell, BehavioralConfig, ExpertConfig};
 
