@@ -165,7 +165,8 @@ pub fn expand(spec: &Spec, layout: &Layout) -> Result<Vec<Cell>, CliError> {
             let run = RunConfig {
                 env: batch.env.clone(),
                 batch_kind: batch.kind.name().to_string(),
-                batch: layout.cache.batch_path(&batch).map_err(gen_err)?,
+                // The batch cell's marker is its batch file.
+                batch: cells[b].done_marker.clone(),
                 label: agent.label.clone(),
                 agent: agent.config.clone(),
                 seed: batch.seed,
