@@ -1,8 +1,10 @@
 //! Helpers of the end-to-end tests in `tests/tests/`: they drive the built
 //! `batchrl` binary as a user would.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+use eval::{RunLogReader, RunRecord};
 
 /// The `batchrl` binary of the profile these tests were built with
 /// (`target/<profile>/batchrl`, next to this test's `deps/` directory).
@@ -49,4 +51,127 @@ pub fn spec_path(name: &str) -> PathBuf {
 /// A path as an argument.
 pub fn arg(path: &std::path::Path) -> &str {
     path.to_str().expect("a UTF-8 path")
+}
+
+/// Bytes as text, for messages.
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// Panics with the process's output unless it succeeded.
+pub fn assert_ok(o: &Output, what: &str) {
+    assert!(
+        o.status.success(),
+        "{what}: {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+}
+
+/// Reads a finished run log.
+pub fn finished_log(path: &Path) -> RunRecord {
+    let r = RunLogReader::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(r.finished, "{} is not finished", path.display());
+    r
+}
+
+/// Files (recursively) under `dir` with the given extension.
+pub fn files_with_ext(dir: &Path, ext: &str) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return found;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            found.extend(files_with_ext(&p, ext));
+        } else if p.extension().is_some_and(|x| x == ext) {
+            found.push(p);
+        }
+    }
+    found.sort();
+    found
+}
+
+/// Messages of a log as (topic, sequence, payload), without their log times.
+pub fn payloads(r: &RunRecord) -> Vec<(String, u32, String)> {
+    r.raw
+        .iter()
+        .map(|(topic, seq, _, data)| (topic.clone(), *seq, text(data)))
+        .collect()
+}
+
+/// Every payload and the metadata of `a` and `b` are identical.
+pub fn assert_same_metrics(a: &RunRecord, b: &RunRecord) {
+    let what = format!("{} vs {}", a.path.display(), b.path.display());
+    assert_eq!(a.meta, b.meta, "{what}: metadata");
+    // Debug prints every f64 exactly (and NaN as NaN).
+    let dbg = |r: &RunRecord| {
+        [
+            format!("{:?}", r.eval_return),
+            format!("{:?}", r.value_estimate),
+            format!("{:?}", r.true_value),
+            format!("{:?}", r.train_loss),
+            format!("{:?}", r.batch_info),
+            format!("{:?}", r.behavioral_return),
+        ]
+    };
+    for (x, y) in dbg(a).iter().zip(dbg(b).iter()) {
+        assert_eq!(x, y, "{what}");
+    }
+    let (pa, pb) = (payloads(a), payloads(b));
+    assert_eq!(pa.len(), pb.len(), "{what}: message counts");
+    for (x, y) in pa.iter().zip(&pb) {
+        assert_eq!(x, y, "{what}");
+    }
+}
+
+/// Every run log under `reference/runs` has a twin under `other/runs` with
+/// the same payloads and metadata, and `other` has no other log.
+pub fn assert_same_logs(reference: &Path, other: &Path) {
+    let logs = files_with_ext(&reference.join("runs"), "mcap");
+    assert!(!logs.is_empty(), "no logs under {}", reference.display());
+    let twins: Vec<PathBuf> = logs
+        .iter()
+        .map(|l| other.join(l.strip_prefix(reference).expect("under reference")))
+        .collect();
+    assert_eq!(files_with_ext(&other.join("runs"), "mcap"), twins);
+    for (a, b) in logs.iter().zip(&twins) {
+        assert_same_metrics(&finished_log(a), &finished_log(b));
+    }
+}
+
+/// Waits up to `limit` for `child` to exit, then kills it and panics with
+/// what it wrote to `stderr_file`: a test of something that must not hang
+/// fails instead of hanging.
+pub fn wait_for(
+    child: &mut std::process::Child,
+    limit: std::time::Duration,
+    stderr_file: &Path,
+) -> std::process::ExitStatus {
+    let deadline = std::time::Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().expect("waiting for batchrl") {
+            return status;
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "batchrl did not exit within {limit:?}; its stderr:\n{}",
+                std::fs::read_to_string(stderr_file).unwrap_or_default()
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// Sends `signal` (a name such as `TERM`) to process `pid` with kill(1).
+pub fn send_signal(pid: u32, signal: &str) {
+    let status = Command::new("kill")
+        .args(["-s", signal, &pid.to_string()])
+        .status()
+        .expect("kill(1) runs");
+    assert!(status.success(), "kill -s {signal} {pid}: {status}");
 }

@@ -8,8 +8,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use e2e::{arg, batchrl, batchrl_path, spec_path, temp_dir};
-use eval::{RunLogReader, RunRecord};
+use e2e::{
+    arg, assert_ok, assert_same_metrics, batchrl, batchrl_path, files_with_ext, finished_log,
+    spec_path, temp_dir, text,
+};
+use eval::RunLogReader;
 
 /// The smoke spec's cells at scale smoke.
 const ENVS: [&str; 2] = ["Pendulum-v0", "Reacher-v1"];
@@ -17,21 +20,6 @@ const AGENTS: [&str; 3] = ["BCQ", "DDPG", "BC"];
 const SEEDS: [u64; 2] = [0, 1];
 /// 2 envs × 2 seeds batches, and 2 envs × 3 agents × 2 seeds runs.
 const SMOKE_CELLS: usize = 16;
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
-
-/// Panics with the process's output unless it succeeded.
-fn assert_ok(o: &Output, what: &str) {
-    assert!(
-        o.status.success(),
-        "{what}: {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        text(&o.stdout),
-        text(&o.stderr)
-    );
-}
 
 /// `run SPEC --scale smoke --out OUT --cache CACHE` plus `extra`.
 fn smoke_args<'a>(
@@ -109,34 +97,9 @@ fn cells_ran(stderr: &str) -> usize {
     tail.split_whitespace().next().unwrap().parse().unwrap()
 }
 
-/// Reads a finished run log.
-fn finished_log(path: &Path) -> RunRecord {
-    let r = RunLogReader::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert!(r.finished, "{} is not finished", path.display());
-    r
-}
-
 fn plan_json(out: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(out.join("plan.json")).expect("plan.json");
     serde_json::from_str(&text).expect("plan.json is JSON")
-}
-
-/// Files (recursively) under `dir` with the given extension.
-fn files_with_ext(dir: &Path, ext: &str) -> Vec<PathBuf> {
-    let mut found = Vec::new();
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return found;
-    };
-    for e in entries.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            found.extend(files_with_ext(&p, ext));
-        } else if p.extension().is_some_and(|x| x == ext) {
-            found.push(p);
-        }
-    }
-    found.sort();
-    found
 }
 
 /// Modification time and bytes of each file.
@@ -235,6 +198,16 @@ fn a_smoke_sweep_writes_every_file_and_a_second_run_does_nothing() {
         script.contains("--shard \"$SLURM_ARRAY_TASK_ID/3\""),
         "{script}"
     );
+    // Stopped by SIGTERM ahead of the time limit, requeued on preemption;
+    // `exec` makes batchrl the batch shell that `B:` signals.
+    for line in [
+        "#SBATCH --signal=B:TERM@60\n",
+        "#SBATCH --requeue\n",
+        "\nexec ",
+        " --lock-timeout 300 ",
+    ] {
+        assert!(script.contains(line), "{line:?} in:\n{script}");
+    }
 
     let o = batchrl(&smoke_args("run", &spec, &out, &cache, &["--jobs", "2"]));
     assert_ok(&o, "run");
@@ -337,39 +310,6 @@ fn a_smoke_sweep_writes_every_file_and_a_second_run_does_nothing() {
         assert!(table.contains(&format!("| {agent} | 2/2 |")), "{table}");
     }
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// Messages of a log as (topic, sequence, payload), without their log times.
-fn payloads(r: &RunRecord) -> Vec<(String, u32, String)> {
-    r.raw
-        .iter()
-        .map(|(topic, seq, _, data)| (topic.clone(), *seq, text(data)))
-        .collect()
-}
-
-/// Every payload and the metadata of `a` and `b` are identical.
-fn assert_same_metrics(a: &RunRecord, b: &RunRecord) {
-    let what = format!("{} vs {}", a.path.display(), b.path.display());
-    assert_eq!(a.meta, b.meta, "{what}: metadata");
-    // Debug prints every f64 exactly (and NaN as NaN).
-    let dbg = |r: &RunRecord| {
-        [
-            format!("{:?}", r.eval_return),
-            format!("{:?}", r.value_estimate),
-            format!("{:?}", r.true_value),
-            format!("{:?}", r.train_loss),
-            format!("{:?}", r.batch_info),
-            format!("{:?}", r.behavioral_return),
-        ]
-    };
-    for (x, y) in dbg(a).iter().zip(dbg(b).iter()) {
-        assert_eq!(x, y, "{what}");
-    }
-    let (pa, pb) = (payloads(a), payloads(b));
-    assert_eq!(pa.len(), pb.len(), "{what}: message counts");
-    for (x, y) in pa.iter().zip(&pb) {
-        assert_eq!(x, y, "{what}");
-    }
 }
 
 fn now_ns() -> u64 {

@@ -284,6 +284,11 @@ pub fn execute(
                 &mut log,
             )?);
             log.flush()?;
+            // A stop that came during the evaluation may mean that another
+            // process owns the cell now: no checkpoint after it.
+            if i < total && stop.load(Ordering::Relaxed) {
+                return Ok(Outcome::Stopped);
+            }
             if i < total && i % cfg.loss_every == 0 {
                 save_checkpoint(agent.as_ref(), &evaluator, last_return, checkpoint_path)?;
             }

@@ -14,6 +14,7 @@ mod bench_cmd;
 mod cells;
 mod env_cmd;
 mod error;
+mod lease;
 
 use error::CliError;
 mod progress;
@@ -106,6 +107,8 @@ struct BatchArgs {
     /// The shared batch cache (default: results/.batches).
     #[arg(long)]
     cache: Option<PathBuf>,
+    #[command(flatten)]
+    lock: run_cmd::LockArgs,
 }
 
 /// A listing piped into `head` ends quietly when the pipe closes, as Unix
@@ -152,11 +155,13 @@ fn main() -> ExitCode {
             spec: Some(spec),
             scale,
             cache,
+            lock,
         }) => run_cmd::batches(&run_cmd::Target {
             spec,
             scale,
             out: None,
             cache,
+            lock,
         }),
         Command::Batch(BatchArgs {
             command: None,

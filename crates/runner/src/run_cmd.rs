@@ -3,12 +3,14 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
+use std::time::Duration;
 
 use batch_gen::Cache;
 use clap::Args;
 
 use crate::cells::{self, Cell, Layout, Work};
 use crate::error::CliError;
+use crate::lease;
 use crate::progress::Bars;
 use crate::spec::{self, Spec};
 use crate::sweep::{self, Shard};
@@ -27,6 +29,33 @@ pub struct Target {
     /// The shared batch cache (default: results/.batches).
     #[arg(long)]
     pub cache: Option<PathBuf>,
+    #[command(flatten)]
+    pub lock: LockArgs,
+}
+
+/// The lease timeout of cell locks.
+#[derive(Args, Clone, Copy)]
+pub struct LockArgs {
+    /// A cell lock its holder has not refreshed for this long is stale and
+    /// taken over, whichever host holds it (holders refresh every few seconds).
+    #[arg(
+        long = "lock-timeout",
+        value_name = "SECONDS",
+        default_value_t = lease::DEFAULT_TIMEOUT_SECS,
+        value_parser = parse_seconds
+    )]
+    pub seconds: f64,
+}
+
+impl LockArgs {
+    /// The timeout.
+    pub fn timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.seconds)
+    }
+}
+
+fn parse_seconds(text: &str) -> Result<f64, String> {
+    lease::parse_timeout(text).map(|d| d.as_secs_f64())
 }
 
 /// `batchrl run` options.
@@ -58,6 +87,28 @@ pub struct PlanArgs {
     pub shards: usize,
 }
 
+/// Creates `dir` and checks that a file can be created in it, so that an
+/// unusable results or cache dir fails at once, naming it.
+fn usable_dir(dir: &Path, what: &str) -> Result<(), CliError> {
+    let bad = |e: std::io::Error| CliError::BadInput(format!("{what} {}: {e}", dir.display()));
+    std::fs::create_dir_all(dir).map_err(bad)?;
+    let probe = dir.join(format!(".batchrl-probe-{}", std::process::id()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(&probe)
+        .map_err(bad)?;
+    std::fs::remove_file(&probe).map_err(bad)
+}
+
+/// The dirs a sweep writes into: results dir, its cell status dir, the cache's locks.
+fn usable_dirs(layout: &Layout) -> Result<(), CliError> {
+    usable_dir(&layout.out, "results dir")?;
+    usable_dir(&layout.cells_dir(), "results dir")?;
+    usable_dir(&layout.cache.dir().join("locks"), "batch cache")
+}
+
 fn resolve(target: &Target, seeds: &[u64]) -> Result<(Spec, Layout), CliError> {
     let mut spec = spec::load(&target.spec, &target.scale)?;
     if !seeds.is_empty() {
@@ -83,7 +134,12 @@ fn resolve(target: &Target, seeds: &[u64]) -> Result<(Spec, Layout), CliError> {
 }
 
 /// Writes `plan.json`: every cell with its kind, dependencies and status (atomically).
-fn write_plan(spec: &Spec, layout: &Layout, cells: &[Cell]) -> Result<(), CliError> {
+fn write_plan(
+    spec: &Spec,
+    layout: &Layout,
+    cells: &[Cell],
+    timeout: Duration,
+) -> Result<(), CliError> {
     let list: Vec<serde_json::Value> = cells
         .iter()
         .enumerate()
@@ -93,7 +149,7 @@ fn write_plan(spec: &Spec, layout: &Layout, cells: &[Cell]) -> Result<(), CliErr
                 "id": c.id,
                 "kind": cells::kind(c),
                 "deps": c.deps.iter().map(|&d| cells[d].id.clone()).collect::<Vec<_>>(),
-                "status": sweep::status(c),
+                "status": sweep::status(c, timeout),
                 "what": cells::describe(c),
             })
         })
@@ -125,7 +181,7 @@ fn stop_flag() -> Arc<AtomicBool> {
                 eprintln!("\nbatchrl: interrupted again, exiting now (the last checkpoints resume the runs)");
                 std::process::exit(1);
             }
-            eprintln!("\nbatchrl: stopping: running cells checkpoint and close their logs (Ctrl-C again to quit at once)");
+            eprintln!("\nbatchrl: stopping: running cells checkpoint and close their logs (Ctrl-C or the signal again to quit at once)");
         });
         flag
     })
@@ -148,13 +204,15 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
         return Err(CliError::BadInput("--jobs must be at least 1".into()));
     }
     let cells = cells::expand(&spec, &layout)?;
+    usable_dirs(&layout)?;
+    let timeout = args.target.lock.timeout();
     // A new run retries what failed before.
     for (i, c) in cells.iter().enumerate() {
         if shard.is_none_or(|s| i % s.count == s.index) {
             let _ = std::fs::remove_file(cells::failed_marker(c));
         }
     }
-    write_plan(&spec, &layout, &cells)?;
+    write_plan(&spec, &layout, &cells, timeout)?;
     let todo = cells.iter().filter(|c| !cells::is_done(c)).count();
     eprintln!(
         "batchrl: {} at scale {}: {} cells ({} to do) into {}{}",
@@ -170,8 +228,8 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
     );
     let stop = stop_flag();
     let bars = Bars::new();
-    let report = sweep::run(&cells, &layout, shard, jobs, &stop, &bars);
-    write_plan(&spec, &layout, &cells)?;
+    let report = sweep::run(&cells, &layout, shard, jobs, timeout, &stop, &bars);
+    write_plan(&spec, &layout, &cells, timeout)?;
     if report.interrupted {
         return Err(CliError::Failed(format!(
             "interrupted: {} cells finished; run the same command again to resume",
@@ -242,7 +300,7 @@ pub fn plan(args: PlanArgs) -> Result<(), CliError> {
             "{:<6}{:<11}{:<9}{:<60}{}",
             i,
             cells::kind(c),
-            sweep::status(c),
+            sweep::status(c, args.target.lock.timeout()),
             c.id,
             deps.join(",")
         );
@@ -276,15 +334,24 @@ fn slurm_script(
         "#!/bin/bash\n\
          # batchrl: {name} at scale {scale}, spread over {shards} array tasks sharing one results dir.\n\
          # Each task runs the cells whose index ≡ its task id (mod {shards}), one at a time, waiting for\n\
-         # the batches they need; lock files keep two tasks from running one cell. Submit with: sbatch <this file>\n\
+         # the batches they need; lock files keep two tasks from running one cell, and a lock its\n\
+         # holder stopped refreshing (a dead node) is taken over after {timeout} s. Submit with: sbatch <this file>\n\
          # (batchrl plan --slurm created {out}/slurm for the tasks' logs.)\n\
+         # Stopping: scancel, a preemption or the time limit sends SIGTERM (--signal: 60 s before the\n\
+         # limit); batchrl then checkpoints its running cell, closes its log and exits 1 (its log says\n\
+         # \"interrupted\"). A preempted task is requeued (--requeue) and resumes on its own; after a\n\
+         # scancel or a time limit, submit this file again: finished cells are skipped, unfinished runs\n\
+         # resume from their checkpoints with the numbers of an uninterrupted run.\n\
          #SBATCH --job-name=batchrl-{name}-{scale}\n\
          #SBATCH --array=0-{last}\n\
          #SBATCH --cpus-per-task=1\n\
          #SBATCH --output={out}/slurm/%A_%a.log\n\
+         #SBATCH --signal=B:TERM@60\n\
+         #SBATCH --requeue\n\
          set -euo pipefail\n\
          mkdir -p {out}/slurm\n\
-         exec {exe} run {spec_file} --scale {scale} --out {out} --cache {cache} --jobs 1 --shard \"$SLURM_ARRAY_TASK_ID/{shards}\"\n",
+         # exec: batchrl becomes the batch shell, which B: above signals.\n\
+         exec {exe} run {spec_file} --scale {scale} --out {out} --cache {cache} --jobs 1 --lock-timeout {timeout} --shard \"$SLURM_ARRAY_TASK_ID/{shards}\"\n",
         name = spec.name,
         scale = spec.scale,
         last = shards - 1,
@@ -292,6 +359,7 @@ fn slurm_script(
         exe = exe.display(),
         spec_file = absolute(&target.spec).display(),
         cache = absolute(layout.cache.dir()).display(),
+        timeout = target.lock.seconds,
     ))
 }
 
@@ -312,7 +380,16 @@ pub fn batches(target: &Target) -> Result<(), CliError> {
     let stop = stop_flag();
     let bars = Bars::new();
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let report = sweep::run(&keep, &layout, None, jobs, &stop, &bars);
+    usable_dir(&layout.cache.dir().join("locks"), "batch cache")?;
+    let report = sweep::run(
+        &keep,
+        &layout,
+        None,
+        jobs,
+        target.lock.timeout(),
+        &stop,
+        &bars,
+    );
     if report.interrupted {
         return Err(CliError::Failed(
             "interrupted; run the same command again to go on".into(),

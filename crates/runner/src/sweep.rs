@@ -1,19 +1,18 @@
 //! The local scheduler: runs a spec's cells, dependencies first, up to
 //! `jobs` at once (one thread each), skipping finished cells, resuming
 //! unfinished runs from their checkpoints. Cells are claimed with lock files
-//! created atomically, so several processes (Slurm array tasks) can share a
-//! results dir without running a cell twice.
+//! held as leases (see `lease`), so several processes (Slurm array tasks) can
+//! share a results dir without running a cell twice, and a cell whose holder
+//! died, on any node, is taken over.
 
-use std::fs::OpenOptions;
-use std::io::Write;
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use eval::run::{Outcome, execute};
 
 use crate::cells::{Cell, Layout, Work, failed_marker, is_done, kind};
+use crate::lease::{self, Lease, Leases};
 use crate::progress::{Bars, GenProgress};
 
 /// Which cells this process takes: those whose index ≡ `index` (mod `count`).
@@ -46,97 +45,18 @@ impl Shard {
     }
 }
 
-/// Status of a cell as `plan` shows it.
-pub fn status(cell: &Cell) -> &'static str {
+/// Status of a cell as `plan` shows it: `running` while its lock is held
+/// and not stale by `timeout`.
+pub fn status(cell: &Cell, timeout: Duration) -> &'static str {
     if is_done(cell) {
         "done"
     } else if failed_marker(cell).is_file() {
         "failed"
-    } else if lock_holder(&cell.lock).is_some_and(|h| h.alive) {
+    } else if lease::inspect(&cell.lock).is_ok_and(|s| s.is_some_and(|s| !s.stale(timeout))) {
         "running"
     } else {
         "pending"
     }
-}
-
-struct Holder {
-    alive: bool,
-}
-
-fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "localhost".into())
-}
-
-/// Who holds a lock: `alive` unless it is this host's and the process is gone.
-fn lock_holder(lock: &Path) -> Option<Holder> {
-    let text = std::fs::read_to_string(lock).ok()?;
-    let mut parts = text.split_whitespace();
-    let (host, pid) = (parts.next()?, parts.next()?);
-    let alive = host != hostname() || Path::new("/proc").join(pid).exists();
-    Some(Holder { alive })
-}
-
-/// Creates `lock` if it does not exist, naming this host and process.
-fn create_lock(lock: &Path) -> bool {
-    match OpenOptions::new().write(true).create_new(true).open(lock) {
-        Ok(mut f) => {
-            let _ = writeln!(f, "{} {}", hostname(), std::process::id());
-            true
-        }
-        Err(_) => false,
-    }
-}
-
-/// Claims `lock` for this process: created atomically; a stale lock of a dead
-/// process on this host is taken over. Taking over happens under an exclusive
-/// file lock on a sibling `.guard` file, so two processes that find the same
-/// stale lock cannot both remove it and both claim the cell.
-fn claim(lock: &Path) -> bool {
-    if let Some(dir) = lock.parent() {
-        let _ = std::fs::create_dir_all(dir);
-    }
-    if create_lock(lock) {
-        return true;
-    }
-    let guard_path = lock.with_extension("guard");
-    let Ok(guard) = OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&guard_path)
-    else {
-        return false;
-    };
-    if guard.lock().is_err() {
-        return false;
-    }
-    // Decided under the guard: a lock still held, or being written this
-    // instant by its creator, is someone else's.
-    let taken = match lock_holder(lock) {
-        Some(Holder { alive: false }) => {
-            let _ = std::fs::remove_file(lock);
-            create_lock(lock)
-        }
-        _ => false,
-    };
-    let _ = guard.unlock();
-    taken
-}
-
-/// Claims an unfinished cell. The cell is checked again once its lock is
-/// held: another process may have finished it (done marker written, then lock
-/// removed) between the caller's check and the claim.
-fn claim_undone(cell: &Cell) -> bool {
-    if !claim(&cell.lock) {
-        return false;
-    }
-    if is_done(cell) {
-        let _ = std::fs::remove_file(&cell.lock);
-        return false;
-    }
-    true
 }
 
 /// What a sweep did.
@@ -150,12 +70,26 @@ pub struct Report {
     pub interrupted: bool,
 }
 
-/// Runs the cells of `shard` (all when `None`) with up to `jobs` threads.
+/// How a cell this process ran ended.
+enum End {
+    Finished,
+    /// Stopped by the sweep's stop (checkpointed).
+    Stopped,
+    /// Stopped because another process took its lease over.
+    Lost,
+}
+
+/// How often a sweep with nothing of its own to run says what it waits for.
+const WAITING_EVERY: Duration = Duration::from_secs(30);
+
+/// Runs the cells of `shard` (all when `None`) with up to `jobs` threads,
+/// holding each cell's lock as a lease that goes stale after `lock_timeout`.
 pub fn run(
     cells: &[Cell],
     layout: &Layout,
     shard: Option<Shard>,
     jobs: usize,
+    lock_timeout: Duration,
     stop: &AtomicBool,
     bars: &Bars,
 ) -> Report {
@@ -165,63 +99,94 @@ pub fn run(
     let overall = bars.task("cells", mine.len() as u64, "cells");
     overall.set(mine.iter().filter(|&&i| is_done(&cells[i])).count() as u64);
     let mut report = Report::default();
+    // Cells that failed in this process: their markers may be unwritable.
+    let mut failed_here = vec![false; cells.len()];
     let mut running: Vec<usize> = Vec::new();
-    let (tx, rx) = mpsc::channel::<(usize, Result<bool, String>)>();
+    let mut last_waiting: Option<Instant> = None;
+    let leases = Leases::new(lock_timeout);
+    let (tx, rx) = mpsc::channel::<(usize, Result<End, String>)>();
     std::thread::scope(|scope| {
+        scope.spawn(|| leases.keep(stop));
         loop {
             let stopping = stop.load(Ordering::Relaxed);
+            let failed = |i: usize, here: &[bool]| here[i] || failed_marker(&cells[i]).is_file();
             if !stopping {
-                while running.len() < jobs.max(1) {
-                    let next = mine.iter().copied().find(|&i| {
-                        let c = &cells[i];
-                        !running.contains(&i)
-                            && !is_done(c)
-                            && !failed_marker(c).is_file()
-                            && c.deps.iter().all(|&d| is_done(&cells[d]))
-                            && claim_undone(c)
-                    });
-                    let Some(i) = next else { break };
+                for &i in &mine {
+                    if running.len() >= jobs.max(1) {
+                        break;
+                    }
+                    let c = &cells[i];
+                    if running.contains(&i)
+                        || is_done(c)
+                        || failed(i, &failed_here)
+                        || !c.deps.iter().all(|&d| is_done(&cells[d]))
+                    {
+                        continue;
+                    }
+                    let lease = match leases.claim(&c.id, &c.lock) {
+                        Ok(Some(lease)) => lease,
+                        Ok(None) => continue,
+                        Err(message) => {
+                            fail(c, &message, &mut failed_here[i], &mut report);
+                            continue;
+                        }
+                    };
+                    // Another process may have finished it (done marker
+                    // written, then lock removed) since the check above.
+                    if is_done(c) {
+                        leases.release(&lease);
+                        continue;
+                    }
                     running.push(i);
                     let tx = tx.clone();
-                    let cell = &cells[i];
+                    let leases = &leases;
                     scope.spawn(move || {
-                        let result = run_cell(cell, layout, stop, bars);
+                        let result = run_cell(c, layout, &lease, leases.timeout(), bars);
+                        leases.release(&lease);
                         let _ = tx.send((i, result));
                     });
                 }
             }
-            let remaining: Vec<usize> = mine
+            // A cell is blocked when it or a cell it needs (at any depth) failed.
+            let mut blocked = vec![false; cells.len()];
+            for i in 0..cells.len() {
+                let c = &cells[i];
+                blocked[i] =
+                    !is_done(c) && (failed(i, &failed_here) || c.deps.iter().any(|&d| blocked[d]));
+            }
+            let waiting: Vec<usize> = mine
                 .iter()
                 .copied()
-                .filter(|&i| !is_done(&cells[i]))
+                .filter(|&i| !is_done(&cells[i]) && !blocked[i] && !running.contains(&i))
                 .collect();
-            let blocked = |i: usize| {
-                let c = &cells[i];
-                failed_marker(c).is_file()
-                    || c.deps
-                        .iter()
-                        .any(|&d| failed_marker(&cells[d]).is_file() && !is_done(&cells[d]))
-            };
-            if running.is_empty() && (stopping || remaining.iter().all(|&i| blocked(i))) {
+            if running.is_empty() && (stopping || waiting.is_empty()) {
                 break;
+            }
+            if running.is_empty() && !stopping {
+                if last_waiting.is_none_or(|t| t.elapsed() >= WAITING_EVERY) {
+                    last_waiting = Some(Instant::now());
+                    say_waiting(cells, &waiting, &blocked, lock_timeout);
+                }
+            } else {
+                last_waiting = None;
             }
             if let Ok((i, result)) = rx.recv_timeout(Duration::from_millis(500)) {
                 running.retain(|&r| r != i);
                 let cell = &cells[i];
                 match result {
-                    Ok(true) => {
+                    Ok(End::Finished) => {
                         report.ran += 1;
                         overall.advance(1);
                     }
-                    Ok(false) => report.interrupted = true,
-                    Err(message) => {
-                        let _ = std::fs::write(failed_marker(cell), &message);
-                        report.failed.push((cell.id.clone(), message));
-                    }
+                    Ok(End::Stopped) => report.interrupted = true,
+                    // Its new holder finishes it; this process waits for it
+                    // like for any cell another process holds.
+                    Ok(End::Lost) => {}
+                    Err(message) => fail(cell, &message, &mut failed_here[i], &mut report),
                 }
-                let _ = std::fs::remove_file(&cell.lock);
             }
         }
+        leases.close();
     });
     report.interrupted |= stop.load(Ordering::Relaxed);
     overall.finish(&format!(
@@ -232,16 +197,81 @@ pub fn run(
     report
 }
 
-/// Runs one cell; `Ok(true)` when it completed, `Ok(false)` when interrupted.
-fn run_cell(cell: &Cell, layout: &Layout, stop: &AtomicBool, bars: &Bars) -> Result<bool, String> {
+/// Records a failed cell: in memory, and in its marker if that can be written.
+fn fail(cell: &Cell, message: &str, here: &mut bool, report: &mut Report) {
+    *here = true;
+    let _ = std::fs::write(failed_marker(cell), message);
+    report.failed.push((cell.id.clone(), message.to_string()));
+}
+
+/// Says what an idle sweep waits for: the unfinished cells, its own or
+/// ones its cells need, that nothing here runs, and who holds their locks.
+fn say_waiting(cells: &[Cell], waiting: &[usize], blocked: &[bool], timeout: Duration) {
+    // The cells needed (at any depth) by the waiting ones.
+    let mut needed = vec![false; cells.len()];
+    let mut needed_by: Vec<Option<usize>> = vec![None; cells.len()];
+    for &i in waiting {
+        needed[i] = true;
+    }
+    for i in (0..cells.len()).rev() {
+        if needed[i] {
+            for &d in &cells[i].deps {
+                needed[d] = true;
+                needed_by[d] = needed_by[d].or(needed_by[i]).or(Some(i));
+            }
+        }
+    }
+    let front: Vec<usize> = (0..cells.len())
+        .filter(|&i| {
+            needed[i]
+                && !blocked[i]
+                && !is_done(&cells[i])
+                && cells[i].deps.iter().all(|&d| is_done(&cells[d]))
+        })
+        .collect();
+    const SHOWN: usize = 5;
+    for &i in front.iter().take(SHOWN) {
+        let c = &cells[i];
+        let who = match lease::inspect(&c.lock) {
+            Ok(Some(seen)) if seen.stale(timeout) => {
+                format!("{}; stale, taken over next", seen.describe())
+            }
+            Ok(Some(seen)) => format!(
+                "{}; taken over if unrefreshed for {} s",
+                seen.describe(),
+                timeout.as_secs_f64()
+            ),
+            Ok(None) => "not started: another process or shard runs it".into(),
+            Err(e) => e,
+        };
+        let needs = needed_by[i].map_or(String::new(), |n| format!(", needed by {}", cells[n].id));
+        eprintln!("batchrl: waiting for {} ({who}{needs})", c.id);
+    }
+    if front.len() > SHOWN {
+        eprintln!("batchrl: waiting for {} more cells", front.len() - SHOWN);
+    }
+}
+
+/// Runs one cell under `lease`: stops when its flag is set, and records the
+/// cell done only if the lease is still this process's.
+fn run_cell(
+    cell: &Cell,
+    layout: &Layout,
+    lease: &Lease,
+    timeout: Duration,
+    bars: &Bars,
+) -> Result<End, String> {
+    let stop = lease.stop_flag();
     match &cell.work {
+        // Batches are written atomically under content-addressed names: a
+        // process that lost the lease writes the same bytes, so it goes on.
         Work::Behavioral(b) => {
             let progress = GenProgress::new(bars);
             layout
                 .cache
                 .behavioral(b, &progress)
                 .map_err(|e| e.to_string())?;
-            Ok(true)
+            Ok(End::Finished)
         }
         Work::Batch(b) => {
             let progress = GenProgress::new(bars);
@@ -249,12 +279,18 @@ fn run_cell(cell: &Cell, layout: &Layout, stop: &AtomicBool, bars: &Bars) -> Res
                 .cache
                 .generate(b, &progress)
                 .map_err(|e| e.to_string())?;
-            Ok(true)
+            Ok(End::Finished)
         }
         Work::Run(config) => {
             let log = layout.log(&config.env, &config.batch_kind, &config.label, config.seed);
             let ckpt =
                 layout.checkpoint(&config.env, &config.batch_kind, &config.label, config.seed);
+            // A log without a checkpoint is started afresh. Unlinked first,
+            // so that a former holder stalled while writing it (its lease
+            // taken over) writes into a file no one reads.
+            if !ckpt.is_file() && log.is_file() {
+                std::fs::remove_file(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+            }
             let name = format!(
                 "{} {} {} s{}",
                 config.env, config.batch_kind, config.label, config.seed
@@ -273,7 +309,7 @@ fn run_cell(cell: &Cell, layout: &Layout, stop: &AtomicBool, bars: &Bars) -> Res
             })
             .map_err(|e| format!("{}: {e}", kind(cell)))?;
             match outcome {
-                Outcome::Finished => {
+                Outcome::Finished if lease.confirm(timeout) => {
                     if let Some(dir) = cell.done_marker.parent() {
                         std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
                     }
@@ -286,11 +322,15 @@ fn run_cell(cell: &Cell, layout: &Layout, stop: &AtomicBool, bars: &Bars) -> Res
                         "done (evaluation {:.1}% of wall time)",
                         100.0 * eval_share
                     ));
-                    Ok(true)
+                    Ok(End::Finished)
                 }
-                Outcome::Stopped => {
+                _ if lease.lost() => {
+                    task.finish("stopped: its lock was taken over");
+                    Ok(End::Lost)
+                }
+                _ => {
                     task.finish("interrupted (checkpointed)");
-                    Ok(false)
+                    Ok(End::Stopped)
                 }
             }
         }
