@@ -2,7 +2,11 @@
 # A real Slurm check: installs Debian's slurmctld, slurmd and munge if they are
 # missing, starts a one-node cluster on this machine, submits the sbatch array
 # script that `batchrl plan --slurm` prints for a smoke-scale spec, waits for
-# it, checks that the results dir is complete, and stops the daemons it started.
+# it, checks that the results dir is complete; then submits a longer sweep,
+# stops its two array tasks mid-run (`scancel`, and `scancel --batch --signal
+# TERM`, the signal `#SBATCH --signal=B:TERM@60` sends), checks that they
+# checkpointed, resubmits it and checks that its MCAP payloads are those of an
+# uninterrupted run; and stops the daemons it started.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -97,3 +101,128 @@ for f in "$OUT/summary.md" "$OUT/figures/quickstart.png"; do
 done
 runs=$(find "$OUT/runs" -name '*.mcap' | wc -l)
 echo "slurm-check: ok: every cell done by 3 Slurm array tasks, $runs run logs, summary and figures written"
+
+# Stopping and resubmitting: two array tasks, each running one long run cell.
+SPEC2="$WORK/stop.toml"
+cat > "$SPEC2" <<'TOML'
+name = "slurm-stop"
+description = "BCQ on small random Pendulum batches, long enough to be stopped mid-run"
+envs = ["Pendulum-v0"]
+batches = ["random"]
+seeds = [0, 1]
+iterations = 6_000
+
+[[agents]]
+name = "BCQ"
+config = { vae_hidden = 32, batch_size = 32, n_target = 2 }
+
+[eval]
+every = 250
+value_every = 50
+loss_every = 50
+episodes = 2
+mc_samples = 4
+value_samples = 8
+
+[batch.random]
+transitions = 300
+TOML
+REF="$WORK/results/stop-reference"
+OUT2="$WORK/results/stop"
+echo "slurm-check: an uninterrupted reference run of $SPEC2"
+"$BATCHRL" run "$SPEC2" --out "$REF" --cache "$WORK/batches" --jobs 2 > "$WORK/reference.out" 2>&1 \
+  || { cat "$WORK/reference.out"; echo "slurm-check: the reference run failed" >&2; exit 1; }
+"$BATCHRL" plan "$SPEC2" --out "$OUT2" --cache "$WORK/batches" --slurm --shards 2 > "$WORK/stop.sh"
+for line in '#SBATCH --signal=B:TERM@60' '#SBATCH --requeue'; do
+  grep -qxF -- "$line" "$WORK/stop.sh" || { echo "slurm-check: no '$line' in the script" >&2; exit 1; }
+done
+grep -q '^exec ' "$WORK/stop.sh" || { echo "slurm-check: the script does not exec batchrl" >&2; exit 1; }
+JOB=$(sbatch --parsable "$WORK/stop.sh")
+JOB=${JOB%%;*}
+ckpt() { echo "$OUT2/checkpoints/Pendulum-v0/random/BCQ/seed$1.ckpt"; }
+for _ in $(seq 600); do
+  [ -f "$(ckpt 0)" ] && [ -f "$(ckpt 1)" ] && break
+  sleep 0.2
+done
+if ! [ -f "$(ckpt 0)" ] || ! [ -f "$(ckpt 1)" ]; then
+  cat "$OUT2"/slurm/*.log 2>/dev/null || true
+  echo "slurm-check: the array tasks did not checkpoint within 120 s" >&2
+  exit 1
+fi
+# Each run log exists and has progressed past its first checkpoint: stop them.
+scancel "${JOB}_0"
+scancel --batch --signal=TERM "${JOB}_1"
+for _ in $(seq 300); do
+  [ -z "$(squeue -h -j "$JOB" 2>/dev/null)" ] && break
+  sleep 0.2
+done
+[ -z "$(squeue -h -j "$JOB" 2>/dev/null)" ] || { echo "slurm-check: the stopped tasks are still queued" >&2; exit 1; }
+for task in 0 1; do
+  log="$OUT2/slurm/${JOB}_${task}.log"
+  if ! grep -q 'interrupted: .* run the same command again to resume' "$log" \
+     || ! grep -q 'interrupted (checkpointed)' "$log"; then
+    cat "$log" 2>/dev/null || true
+    echo "slurm-check: array task $task did not stop by checkpointing" >&2
+    exit 1
+  fi
+  [ ! -e "$OUT2/cells/run__Pendulum-v0__random__BCQ__seed$task.done" ] \
+    || { echo "slurm-check: task $task finished before it was stopped" >&2; exit 1; }
+done
+echo "slurm-check: scancel and scancel --batch --signal=TERM stopped both tasks; each checkpointed"
+if ! sbatch --wait "$WORK/stop.sh" > "$WORK/sbatch2.out" 2>&1; then
+  cat "$WORK/sbatch2.out" "$OUT2"/slurm/*.log 2>/dev/null || true
+  echo "slurm-check: the resubmitted array job failed" >&2
+  exit 1
+fi
+# The sha256 of every run log's messages (path, topic, sequence, payload;
+# not their log times) must be the uninterrupted run's.
+payload_hash() {
+  python3 - "$1" <<'PY'
+import hashlib, pathlib, struct, sys
+
+def records(buf):
+    i = 0
+    while i + 9 <= len(buf):
+        op, n = buf[i], struct.unpack_from("<Q", buf, i + 1)[0]
+        yield op, buf[i + 9:i + 9 + n]
+        i += 9 + n
+
+def string(b, i):
+    n = struct.unpack_from("<I", b, i)[0]
+    return b[i + 4:i + 4 + n].decode(), i + 4 + n
+
+def messages(buf, topics):
+    for op, body in records(buf):
+        if op == 0x04:  # channel
+            cid = struct.unpack_from("<H", body, 0)[0]
+            topics[cid] = string(body, 4)[0]
+        elif op == 0x05:  # message
+            cid, seq = struct.unpack_from("<HI", body, 0)
+            yield topics[cid], seq, body[22:]
+        elif op == 0x06:  # chunk (written uncompressed)
+            compression, i = string(body, 28)
+            assert compression == "", compression
+            n = struct.unpack_from("<Q", body, i)[0]
+            yield from messages(body[i + 8:i + 8 + n], topics)
+
+root = pathlib.Path(sys.argv[1]) / "runs"
+h = hashlib.sha256()
+logs = sorted(root.rglob("*.mcap"))
+assert logs, root
+for log in logs:
+    data = log.read_bytes()
+    assert data[:8] == b"\x89MCAP0\r\n", log
+    h.update(str(log.relative_to(root)).encode())
+    for topic, seq, payload in messages(data[8:], {}):
+        h.update(b"%s %d " % (topic.encode(), seq) + payload)
+print(len(logs), h.hexdigest())
+PY
+}
+want=$(payload_hash "$REF")
+got=$(payload_hash "$OUT2")
+if [ "$want" != "$got" ]; then
+  echo "slurm-check: resumed payloads $got differ from the uninterrupted run's $want" >&2
+  exit 1
+fi
+cmp -s "$REF/summary.md" "$OUT2/summary.md" || { diff "$REF/summary.md" "$OUT2/summary.md" >&2; exit 1; }
+echo "slurm-check: ok: resubmitted, both stopped runs resumed to the uninterrupted run's payloads ($want)"
