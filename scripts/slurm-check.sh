@@ -110,7 +110,7 @@ description = "BCQ on small random Pendulum batches, long enough to be stopped m
 envs = ["Pendulum-v0"]
 batches = ["random"]
 seeds = [0, 1]
-iterations = 6_000
+iterations = 3_000
 
 [[agents]]
 name = "BCQ"
