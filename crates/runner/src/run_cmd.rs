@@ -92,11 +92,14 @@ pub struct PlanArgs {
 fn usable_dir(dir: &Path, what: &str) -> Result<(), CliError> {
     let bad = |e: std::io::Error| CliError::BadInput(format!("{what} {}: {e}", dir.display()));
     std::fs::create_dir_all(dir).map_err(bad)?;
-    let probe = dir.join(format!(".batchrl-probe-{}", std::process::id()));
+    // Unique among processes of every host that share the dir.
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let probe = dir.join(format!(".batchrl-probe-{}-{nanos:x}", std::process::id()));
     std::fs::OpenOptions::new()
         .write(true)
-        .create(true)
-        .truncate(true)
+        .create_new(true)
         .open(&probe)
         .map_err(bad)?;
     std::fs::remove_file(&probe).map_err(bad)
