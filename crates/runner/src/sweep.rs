@@ -336,3 +336,70 @@ fn run_cell(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use batch_gen::Cache;
+
+    /// A cell whose lock cannot be created fails, and so is every cell that
+    /// needs it, at any depth: the sweep ends instead of waiting for them.
+    #[test]
+    fn a_failed_cell_blocks_the_cells_that_need_it_at_any_depth() {
+        let dir = std::env::temp_dir().join(format!("sweep-blocked-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("concurrent.toml");
+        std::fs::write(
+            &file,
+            r#"name = "blocked"
+envs = ["Pendulum-v0"]
+batches = ["concurrent"]
+seeds = [0]
+iterations = 10
+
+[[agents]]
+name = "BC"
+
+[batch.behavioral]
+steps = 1_000
+"#,
+        )
+        .unwrap();
+        let spec = crate::spec::load(&file, "paper").unwrap();
+        let layout = Layout {
+            out: dir.join("out"),
+            cache: Cache::new(dir.join("cache")),
+        };
+        let mut cells = crate::cells::expand(&spec, &layout).unwrap();
+        let kinds: Vec<&str> = cells.iter().map(kind).collect();
+        assert_eq!(kinds, ["behavioral", "batch", "run"]);
+        cells[0].lock = dir.join(format!("{}.lock", "x".repeat(300)));
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let stop = AtomicBool::new(false);
+            let report = run(
+                &cells,
+                &layout,
+                None,
+                1,
+                Duration::from_secs(60),
+                &stop,
+                &Bars::new(),
+            );
+            let _ = tx.send(report);
+        });
+        let report = rx
+            .recv_timeout(Duration::from_secs(60))
+            .expect("the sweep ends instead of waiting for blocked cells");
+        assert_eq!(report.ran, 0);
+        assert_eq!(report.failed.len(), 1, "{:?}", report.failed);
+        assert!(
+            report.failed[0].1.contains("cannot create the lock file"),
+            "{:?}",
+            report.failed
+        );
+        assert!(!report.interrupted);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
