@@ -44,7 +44,7 @@ figures: fig1 fig2 fig4 fig5 fig6 toy
 reference: build
 	SCALE=$(SCALE) JOBS=$(JOBS) scripts/reference.sh
 
-## slurm-check: a one-node Slurm cluster on this machine runs a smoke sweep from `batchrl plan --slurm`
+## slurm-check: a one-node Slurm cluster on this machine runs a smoke sweep from `batchrl plan --slurm`, then stops two array tasks mid-run (scancel), resubmits and checks the numbers
 slurm-check: build
 	scripts/slurm-check.sh
 
