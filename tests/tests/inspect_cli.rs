@@ -163,5 +163,17 @@ fn plot_writes_png_and_svg_figures() {
     bad(&["plot", arg(&dir), "--out", arg(&jpg)], "jpg");
     assert!(!jpg.exists());
     bad(&["plot", arg(&dir.join("nowhere"))], "nowhere");
+
+    // A log that cannot be read is left out and named, as inspect lists it.
+    let (dir, what) = synthetic("plot-unreadable");
+    let broken = mcap(&dir, &what.envs[0], &what.batches[0], &what.agents[0], 0);
+    std::fs::write(&broken, b"not an mcap file").unwrap();
+    let o = batchrl(&["plot", arg(&dir)]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("warning") && err.contains(&*broken.to_string_lossy()),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(dir.parent().unwrap().parent().unwrap());
 }

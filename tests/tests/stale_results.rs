@@ -55,6 +55,20 @@ fn plan(spec: &Path, out: &Path, cache: &Path) -> String {
     text(&o.stdout)
 }
 
+/// Every file under `dir`.
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut files = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            files.extend(walk(&p));
+        } else {
+            files.push(p);
+        }
+    }
+    files
+}
+
 fn assert_ok(o: &Output) -> String {
     let err = text(&o.stderr);
     assert!(o.status.success(), "{:?}\n{err}", o.status);
@@ -67,6 +81,15 @@ fn a_rerun_with_another_config_is_refused_naming_the_cell_and_keys() {
     let (spec, out, cache) = (dir.join("stale.toml"), dir.join("out"), dir.join("cache"));
     std::fs::write(&spec, SPEC).unwrap();
     assert_ok(&run(&spec, &out, &cache));
+    // A finished sweep leaves no lock, guard or temporary file behind.
+    let leftovers: Vec<_> = walk(&dir)
+        .into_iter()
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            name.ends_with(".guard") || name.ends_with(".tmp") || name.ends_with(".lock")
+        })
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
     // The same spec again: nothing to do, nothing refused.
     let err = assert_ok(&run(&spec, &out, &cache));
     assert!(err.contains("(0 to do)"), "{err}");

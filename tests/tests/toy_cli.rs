@@ -31,6 +31,11 @@ fn toy_prints_the_closed_forms_and_theorem_4() {
     let o = batchrl(&["toy", "--gamma", "1.0"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("γ"));
+    // A negative discount is a value to refuse, not a flag to misread.
+    let o = batchrl(&["toy", "--gamma", "-0.5"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("-0.5") && err.contains("[0, 1)"), "{err}");
 }
 
 #[test]

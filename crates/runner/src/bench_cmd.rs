@@ -175,9 +175,10 @@ fn bench_plan(cells: usize) -> Result<(), CliError> {
     let loaded = start.elapsed();
     let expanded_cells = crate::cells::expand(&spec, &layout)?;
     let expanded = start.elapsed();
-    let listing = crate::run_cmd::listing(&spec, &layout, &expanded_cells);
+    let timeout = std::time::Duration::from_secs(300);
+    let listing = crate::run_cmd::listing(&spec, &layout, &expanded_cells, timeout);
     let listed = start.elapsed();
-    crate::run_cmd::write_plan(&spec, &layout, &expanded_cells)?;
+    crate::run_cmd::write_plan(&spec, &layout, &expanded_cells, timeout)?;
     let total = start.elapsed();
     let _ = std::fs::remove_dir_all(&dir);
     println!(

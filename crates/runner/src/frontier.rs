@@ -171,19 +171,11 @@ impl Frontier {
             .collect()
     }
 
-    /// Whether this process has nothing left to run or wait for.
+    /// Whether this process has nothing left to run or wait for: every one
+    /// of its cells is done or blocked.
     pub fn finished(&self) -> bool {
         self.running.is_empty()
-            && self.ready.is_empty()
-            && self.held.is_empty()
-            && !self.needed.iter().any(|&d| !self.blocked[d])
-            && self.unmet_mine_waiting_on_needed() == 0
-    }
-
-    /// This process's cells still waiting on a dependency that is neither
-    /// done nor blocked.
-    fn unmet_mine_waiting_on_needed(&self) -> usize {
-        self.needed.iter().filter(|&&d| !self.blocked[d]).count()
+            && (0..self.deps.len()).all(|i| !self.mine[i] || self.done[i] || self.blocked[i])
     }
 
     /// Whether `i` is known to be done.
