@@ -619,10 +619,14 @@ fn non_finite(value: &toml::Value) -> Option<String> {
 fn locate(text: &str, key: &str) -> usize {
     let mut offset = 0;
     for line in text.lines() {
-        if let Some(i) = line.find(key)
-            && line[i + key.len()..].trim_start().starts_with('=')
-        {
-            return offset + i;
+        for (i, _) in line.match_indices(key) {
+            let whole = line[..i]
+                .chars()
+                .next_back()
+                .is_none_or(|c| !(c.is_alphanumeric() || c == '_'));
+            if whole && line[i + key.len()..].trim_start().starts_with('=') {
+                return offset + i;
+            }
         }
         offset += line.len() + 1;
     }
@@ -906,4 +910,20 @@ fn resolve_batch(
         ctx.err(span, &format!("batch.{}", kind.name()), message)
     })?;
     Ok(kind)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn locate_finds_the_key_itself_not_a_longer_one_ending_in_it() {
+        let text = "[batch.behavioral]\nstart_steps = 3\nsteps = 10\n";
+        assert_eq!(locate(text, "steps"), text.find("\nsteps").unwrap() + 1);
+        assert_eq!(
+            locate(text, "start_steps"),
+            text.find("start_steps").unwrap()
+        );
+        assert_eq!(locate(text, "missing"), 0);
+    }
 }
