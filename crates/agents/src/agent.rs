@@ -60,6 +60,9 @@ pub trait Sampler {
     /// Fills `batch` with `n` transitions drawn uniformly with replacement,
     /// using `rng` (the agent's generator, so that training is reproducible).
     fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch);
+    /// The state s of transition `i < len()`, for statistics over the batch
+    /// (TD3+BC's state normalisation).
+    fn state(&self, i: usize) -> &[f32];
 }
 
 /// Draws `n` indices uniform in `[0, len)` with replacement (as the
@@ -193,6 +196,10 @@ impl Sampler for Transitions {
 
     fn len(&self) -> usize {
         self.reward.len()
+    }
+
+    fn state(&self, i: usize) -> &[f32] {
+        &self.state[i * self.state_dim..(i + 1) * self.state_dim]
     }
 
     fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch) {

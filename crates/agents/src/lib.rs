@@ -1,6 +1,7 @@
 //! `agents`: the [`Agent`] trait and one file per algorithm of the paper:
 //! BCQ, DDPG, discretised DQN, BC, VAE-BC, uncertainty ensembles, and the
-//! tabular BCQL, batch Q-learning and KBRL. Every agent has a typed `Config`
+//! tabular BCQL, batch Q-learning and KBRL; and the post-2019 baselines
+//! under the same protocol: TD3+BC and IQL. Every agent has a typed `Config`
 //! whose defaults are the paper's values, and is deterministic given its seed.
 //!
 //! In batchrl's stack (`runner` → `eval` → `batch-gen` → `agents` → `nn`)
@@ -21,9 +22,12 @@ pub mod bench;
 mod ddpg;
 mod dqn;
 mod ensemble;
+mod iql;
 mod nets;
 mod registry;
+mod state_norm;
 pub mod tabular;
+mod td3_bc;
 #[cfg(test)]
 mod testutil;
 mod vae_bc;
@@ -37,6 +41,8 @@ pub use bcq::{Bcq, BcqConfig};
 pub use ddpg::{Ddpg, DdpgConfig};
 pub use dqn::{Dqn, DqnConfig};
 pub use ensemble::{Ensemble, EnsembleConfig};
+pub use iql::{IQL_LOG_STD_MAX, IQL_LOG_STD_MIN, Iql, IqlConfig, IqlPolicy};
 pub use nets::HIDDEN;
 pub use registry::{AGENT_NAMES, AgentConfig, make_default};
+pub use td3_bc::{Td3Bc, Td3BcConfig};
 pub use vae_bc::{VaeBc, VaeBcConfig};

@@ -181,3 +181,46 @@ pub(crate) fn check_lr(agent: &'static str, key: &'static str, lr: f64) -> Resul
         "must be positive",
     )
 }
+
+/// A free parameter vector trained by Adam, outside any network: IQL's
+/// state-independent log σ, CQL's log temperatures. Its gradient is set by
+/// hand before each step.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct ParamVector {
+    name: &'static str,
+    pub value: Vec<f32>,
+    pub grad: Vec<f32>,
+}
+
+impl ParamVector {
+    /// `len` parameters, each `init`, named `name` in checkpoints.
+    pub fn new(name: &'static str, len: usize, init: f32) -> Self {
+        ParamVector {
+            name,
+            value: vec![init; len],
+            grad: vec![0.0; len],
+        }
+    }
+}
+
+impl nn::Parameters<f32> for ParamVector {
+    fn num_tensors(&self) -> usize {
+        1
+    }
+
+    fn tensor_name(&self, _: usize) -> String {
+        self.name.to_string()
+    }
+
+    fn tensor_shape(&self, _: usize) -> Vec<usize> {
+        vec![self.value.len()]
+    }
+
+    fn tensor(&self, _: usize) -> &[f32] {
+        &self.value
+    }
+
+    fn tensor_mut(&mut self, _: usize) -> (&mut [f32], &[f32]) {
+        (&mut self.value, &self.grad)
+    }
+}

@@ -6,10 +6,14 @@ use crate::bcq::{Bcq, BcqConfig};
 use crate::ddpg::{Ddpg, DdpgConfig};
 use crate::dqn::{Dqn, DqnConfig};
 use crate::ensemble::{Ensemble, EnsembleConfig};
+use crate::iql::{Iql, IqlConfig};
+use crate::td3_bc::{Td3Bc, Td3BcConfig};
 use crate::vae_bc::{VaeBc, VaeBcConfig};
 
-/// The deep agents by name, in the paper's order.
-pub const AGENT_NAMES: &[&str] = &["BCQ", "DDPG", "DQN", "BC", "VAE-BC", "Ensemble"];
+/// The deep agents by name, in the paper's order, then the post-2019 baselines.
+pub const AGENT_NAMES: &[&str] = &[
+    "BCQ", "DDPG", "DQN", "BC", "VAE-BC", "Ensemble", "TD3+BC", "IQL",
+];
 
 /// An algorithm with its typed configuration, as an experiment spec names it.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -33,6 +37,12 @@ pub enum AgentConfig {
     /// Uncertainty ensemble.
     #[serde(rename = "Ensemble")]
     Ensemble(EnsembleConfig),
+    /// TD3+BC (Fujimoto & Gu 2021).
+    #[serde(rename = "TD3+BC")]
+    Td3Bc(Td3BcConfig),
+    /// Implicit Q-learning (Kostrikov et al. 2022).
+    #[serde(rename = "IQL")]
+    Iql(IqlConfig),
 }
 
 impl AgentConfig {
@@ -61,6 +71,8 @@ impl AgentConfig {
             "BC" => AgentConfig::Bc(typed(algo, settings)?),
             "VAE-BC" => AgentConfig::VaeBc(typed(algo, settings)?),
             "Ensemble" => AgentConfig::Ensemble(typed(algo, settings)?),
+            "TD3+BC" => AgentConfig::Td3Bc(typed(algo, settings)?),
+            "IQL" => AgentConfig::Iql(typed(algo, settings)?),
             _ => {
                 return Err(AgentError::Unknown {
                     name: algo.to_string(),
@@ -84,6 +96,8 @@ impl AgentConfig {
             AgentConfig::Bc(c) => c.validate(),
             AgentConfig::VaeBc(c) => c.validate(),
             AgentConfig::Ensemble(c) => c.validate(),
+            AgentConfig::Td3Bc(c) => c.validate(),
+            AgentConfig::Iql(c) => c.validate(),
         }
     }
 
@@ -96,6 +110,23 @@ impl AgentConfig {
             AgentConfig::Bc(_) => "BC",
             AgentConfig::VaeBc(_) => "VAE-BC",
             AgentConfig::Ensemble(_) => "Ensemble",
+            AgentConfig::Td3Bc(_) => "TD3+BC",
+            AgentConfig::Iql(_) => "IQL",
+        }
+    }
+
+    /// The configuration a run of `iterations` iterations trains with:
+    /// settings that default to the run's length get it (IQL's
+    /// `actor_lr_decay_steps`); every other configuration is unchanged.
+    pub fn for_run(&self, iterations: u64) -> AgentConfig {
+        match self {
+            AgentConfig::Iql(c) if c.actor_lr_decay_steps.is_none() => {
+                AgentConfig::Iql(IqlConfig {
+                    actor_lr_decay_steps: Some(iterations),
+                    ..c.clone()
+                })
+            }
+            other => other.clone(),
         }
     }
 
@@ -111,6 +142,8 @@ impl AgentConfig {
             AgentConfig::Bc(c) => Box::new(Bc::new(c, dims, seed)?),
             AgentConfig::VaeBc(c) => Box::new(VaeBc::new(c, dims, seed)?),
             AgentConfig::Ensemble(c) => Box::new(Ensemble::new(c, dims, seed)?),
+            AgentConfig::Td3Bc(c) => Box::new(Td3Bc::new(c, dims, seed)?),
+            AgentConfig::Iql(c) => Box::new(Iql::new(c, dims, seed)?),
         })
     }
 }
@@ -137,6 +170,21 @@ mod tests {
         for name in AGENT_NAMES {
             assert_eq!(make_default(name, dims, 0).unwrap().name(), *name);
         }
+        let run = make_default("IQL", dims, 0).unwrap().config();
+        assert_eq!(
+            run["config"]["actor_lr_decay_steps"],
+            serde_json::Value::Null
+        );
+        let iql = AgentConfig::parse("IQL", serde_json::json!({})).unwrap();
+        let AgentConfig::Iql(c) = iql.for_run(30_000) else {
+            panic!("IQL")
+        };
+        assert_eq!(c.actor_lr_decay_steps, Some(30_000));
+        let set =
+            AgentConfig::parse("IQL", serde_json::json!({ "actor_lr_decay_steps": 7 })).unwrap();
+        assert_eq!(set.for_run(30_000), set);
+        let bcq = AgentConfig::parse("BCQ", serde_json::json!({})).unwrap();
+        assert_eq!(bcq.for_run(30_000), bcq);
         let err = make_default("PPO", dims, 0).err().unwrap().to_string();
         assert!(
             err.contains("unknown agent 'PPO'") && err.contains("BCQ"),

@@ -239,6 +239,10 @@ impl Sampler for ReplayBuffer {
     fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch) {
         self.sample_first(self.len(), n, rng, batch);
     }
+
+    fn state(&self, i: usize) -> &[f32] {
+        self.obs(i)
+    }
 }
 
 /// The first `n` transitions of a [`ReplayBuffer`].
@@ -263,6 +267,11 @@ impl Sampler for Prefix<'_> {
 
     fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch) {
         self.buffer.sample_first(self.n, n, rng, batch);
+    }
+
+    fn state(&self, i: usize) -> &[f32] {
+        assert!(i < self.n, "transition {i} beyond the first {}", self.n);
+        self.buffer.obs(i)
     }
 }
 

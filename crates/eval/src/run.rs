@@ -183,12 +183,12 @@ pub fn execute(
         action_dim: spec.act_dim,
         max_action: spec.max_action(),
     };
-    let mut agent = config
-        .agent
-        .build(dims, agent_seed(&config.agent, config.seed))?;
-    let mut evaluator = Evaluator::new(&config.env, config.seed, &config.eval)?;
     let schedule = Schedule::new(&batch, config);
     let total = schedule.total();
+    // Settings that follow the run's length (IQL's lr schedule) get it.
+    let agent_config = config.agent.for_run(total);
+    let mut agent = agent_config.build(dims, agent_seed(&config.agent, config.seed))?;
+    let mut evaluator = Evaluator::new(&config.env, config.seed, &config.eval)?;
     let cfg = &config.eval;
 
     let mut extra = BTreeMap::new();
@@ -234,9 +234,7 @@ pub fn execute(
                 log::warn!("{e}: running it again from the start");
                 std::fs::remove_file(checkpoint_path)
                     .map_err(|e| ckpt_err(checkpoint_path)(e.to_string()))?;
-                agent = config
-                    .agent
-                    .build(dims, agent_seed(&config.agent, config.seed))?;
+                agent = agent_config.build(dims, agent_seed(&config.agent, config.seed))?;
                 evaluator = Evaluator::new(&config.env, config.seed, &config.eval)?;
             }
             Err(e) => return Err(e.into()),
