@@ -235,7 +235,7 @@ mod tests {
         // HalfCheetah's sizes, by the same rules.
         assert_eq!(counts("BCQ", dims(17, 6)).1, Some(3_322_870_000.0));
         assert_eq!(counts("DDPG", dims(17, 6)).1, Some(279_260_000.0));
-        for name in ["DQN", "BC", "VAE-BC", "Ensemble", "TD3+BC", "IQL"] {
+        for name in ["DQN", "BC", "VAE-BC", "Ensemble", "TD3+BC", "IQL", "CQL"] {
             assert_eq!(counts(name, dims(11, 3)).1, None, "{name}");
         }
     }

@@ -1,7 +1,7 @@
 //! `agents`: the [`Agent`] trait and one file per algorithm of the paper:
 //! BCQ, DDPG, discretised DQN, BC, VAE-BC, uncertainty ensembles, and the
 //! tabular BCQL, batch Q-learning and KBRL; and the post-2019 baselines
-//! under the same protocol: TD3+BC and IQL. Every agent has a typed `Config`
+//! under the same protocol: TD3+BC, IQL and CQL. Every agent has a typed `Config`
 //! whose defaults are the paper's values, and is deterministic given its seed.
 //!
 //! In batchrl's stack (`runner` → `eval` → `batch-gen` → `agents` → `nn`)
@@ -19,6 +19,7 @@ mod agent;
 mod bc;
 mod bcq;
 pub mod bench;
+mod cql;
 mod ddpg;
 mod dqn;
 mod ensemble;
@@ -38,6 +39,7 @@ pub use agent::{
 };
 pub use bc::{Bc, BcConfig};
 pub use bcq::{Bcq, BcqConfig};
+pub use cql::{Cql, CqlConfig};
 pub use ddpg::{Ddpg, DdpgConfig};
 pub use dqn::{Dqn, DqnConfig};
 pub use ensemble::{Ensemble, EnsembleConfig};

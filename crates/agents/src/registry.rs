@@ -3,6 +3,7 @@
 use crate::agent::{Agent, AgentError, Dims};
 use crate::bc::{Bc, BcConfig};
 use crate::bcq::{Bcq, BcqConfig};
+use crate::cql::{Cql, CqlConfig};
 use crate::ddpg::{Ddpg, DdpgConfig};
 use crate::dqn::{Dqn, DqnConfig};
 use crate::ensemble::{Ensemble, EnsembleConfig};
@@ -12,7 +13,7 @@ use crate::vae_bc::{VaeBc, VaeBcConfig};
 
 /// The deep agents by name, in the paper's order, then the post-2019 baselines.
 pub const AGENT_NAMES: &[&str] = &[
-    "BCQ", "DDPG", "DQN", "BC", "VAE-BC", "Ensemble", "TD3+BC", "IQL",
+    "BCQ", "DDPG", "DQN", "BC", "VAE-BC", "Ensemble", "TD3+BC", "IQL", "CQL",
 ];
 
 /// An algorithm with its typed configuration, as an experiment spec names it.
@@ -43,6 +44,9 @@ pub enum AgentConfig {
     /// Implicit Q-learning (Kostrikov et al. 2022).
     #[serde(rename = "IQL")]
     Iql(IqlConfig),
+    /// Conservative Q-learning, CQL(H) (Kumar et al. 2020).
+    #[serde(rename = "CQL")]
+    Cql(CqlConfig),
 }
 
 impl AgentConfig {
@@ -73,6 +77,7 @@ impl AgentConfig {
             "Ensemble" => AgentConfig::Ensemble(typed(algo, settings)?),
             "TD3+BC" => AgentConfig::Td3Bc(typed(algo, settings)?),
             "IQL" => AgentConfig::Iql(typed(algo, settings)?),
+            "CQL" => AgentConfig::Cql(typed(algo, settings)?),
             _ => {
                 return Err(AgentError::Unknown {
                     name: algo.to_string(),
@@ -98,6 +103,7 @@ impl AgentConfig {
             AgentConfig::Ensemble(c) => c.validate(),
             AgentConfig::Td3Bc(c) => c.validate(),
             AgentConfig::Iql(c) => c.validate(),
+            AgentConfig::Cql(c) => c.validate(),
         }
     }
 
@@ -112,6 +118,7 @@ impl AgentConfig {
             AgentConfig::Ensemble(_) => "Ensemble",
             AgentConfig::Td3Bc(_) => "TD3+BC",
             AgentConfig::Iql(_) => "IQL",
+            AgentConfig::Cql(_) => "CQL",
         }
     }
 
@@ -144,6 +151,7 @@ impl AgentConfig {
             AgentConfig::Ensemble(c) => Box::new(Ensemble::new(c, dims, seed)?),
             AgentConfig::Td3Bc(c) => Box::new(Td3Bc::new(c, dims, seed)?),
             AgentConfig::Iql(c) => Box::new(Iql::new(c, dims, seed)?),
+            AgentConfig::Cql(c) => Box::new(Cql::new(c, dims, seed)?),
         })
     }
 }
