@@ -5,7 +5,7 @@ SCALE ?= quick
 JOBS ?=
 JOBS_FLAG := $(if $(JOBS),--jobs $(JOBS),)
 
-.PHONY: setup python build test test-next-path run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 toy figures reference slurm-check
+.PHONY: setup python build test test-next-path run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 modern toy figures reference slurm-check
 
 ## setup: download the PyPI wheel mujoco==3.17.0, check it, extract libmujoco into .mujoco/lib
 setup:
@@ -34,8 +34,8 @@ test-next-path: build
 run: build
 	$(BATCHRL) run experiments/quickstart.toml $(JOBS_FLAG)
 
-## fig1 ... fig6: run a figure's spec at SCALE (smoke, quick or paper; default quick) and draw it
-fig1 fig2 fig4 fig5 fig6: build
+## fig1 ... fig6, modern: run a figure's spec (modern: the post-2019 baselines) at SCALE (smoke, quick or paper; default quick) and draw it
+fig1 fig2 fig4 fig5 fig6 modern: build
 	$(BATCHRL) run experiments/$@.toml --scale $(SCALE) $(JOBS_FLAG)
 
 ## toy: the tabular experiments (Figure 3 MDP, Theorem 4) at SCALE, printed and saved to results/toy/SCALE/report.txt
