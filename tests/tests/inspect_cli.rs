@@ -177,3 +177,82 @@ fn plot_writes_png_and_svg_figures() {
     );
     let _ = std::fs::remove_dir_all(dir.parent().unwrap().parent().unwrap());
 }
+
+#[test]
+fn inspect_writes_every_series_as_one_table_that_pandas_reads_exactly() {
+    let (dir, _) = synthetic("csv");
+    let csv = dir.join("..").join("series.csv");
+    let o = batchrl(&["inspect", arg(&dir), "--csv", arg(&csv)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).starts_with("# synth / quick"),
+        "the summary too"
+    );
+
+    // What the table must hold: every readable log's three series.
+    let results = eval::load_results(&dir).unwrap();
+    let mut want = Vec::new();
+    for cell in &results.cells {
+        for agent in &cell.agents {
+            for run in &agent.runs {
+                let r = &run.record;
+                let key = |it: u64, metric: &str, v: f64| {
+                    let who = format!("{}\t{}\t{}", cell.env, cell.batch, agent.agent);
+                    (format!("{who}\t{}\t{it}\t{metric}", run.seed), v)
+                };
+                want.extend(
+                    r.eval_return
+                        .iter()
+                        .map(|m| key(m.iteration, "/eval/return", m.mean)),
+                );
+                want.extend(
+                    r.value_estimate
+                        .iter()
+                        .map(|m| key(m.iteration, "/value/estimate", m.q_mean)),
+                );
+                want.extend(
+                    r.true_value
+                        .iter()
+                        .map(|m| key(m.iteration, "/value/true", m.mc_mean)),
+                );
+            }
+        }
+    }
+    assert!(want.len() > 100, "{} rows", want.len());
+    assert!(
+        text(&o.stderr).contains(&format!("{} rows written", want.len())),
+        "{}",
+        text(&o.stderr)
+    );
+
+    let o = std::process::Command::new(e2e::python())
+        .arg(e2e::python_script("csv_check.py"))
+        .arg(&csv)
+        .output()
+        .expect("python runs");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let got: Vec<(String, f64)> = text(&o.stdout)
+        .lines()
+        .map(|l| {
+            let (key, v) = l.rsplit_once('\t').unwrap();
+            (key.to_string(), v.parse().unwrap())
+        })
+        .collect();
+    assert_eq!(got.len(), want.len());
+    for ((gk, gv), (wk, wv)) in got.iter().zip(&want) {
+        assert_eq!(gk, wk);
+        assert!(
+            gv.to_bits() == wv.to_bits() || (gv.is_nan() && wv.is_nan()),
+            "{wk}: pandas read {gv:e}, the log holds {wv:e}"
+        );
+    }
+
+    // A file is not a results dir; nothing is written.
+    let one = mcap(&dir, "Hopper-v1", "final", "BCQ", 0);
+    let other = dir.join("..").join("other.csv");
+    bad(
+        &["inspect", arg(&one), "--csv", arg(&other)],
+        "--csv needs a results dir",
+    );
+    assert!(!other.exists());
+}

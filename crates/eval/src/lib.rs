@@ -38,6 +38,7 @@ pub mod protocol;
 pub mod run;
 pub mod summary;
 pub mod synthetic;
+pub mod table;
 
 pub use inspect::{InspectError, inspect, inspect_file, summary_markdown, write_summary};
 pub use mcap_log::{
@@ -53,3 +54,4 @@ pub use summary::{
     load_results,
 };
 pub use synthetic::{SyntheticResults, write_synthetic_results};
+pub use table::{CSV_HEADER, write_csv};

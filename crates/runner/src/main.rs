@@ -56,6 +56,11 @@ enum Command {
     Inspect {
         /// An .mcap file or a results dir (results/<spec>/<scale>).
         path: PathBuf,
+        /// Also write every run's returns, value estimates and true values
+        /// of the results dir as one long CSV table (env, batch, agent,
+        /// seed, iteration, metric, value) to this file.
+        #[arg(long, value_name = "OUT.csv")]
+        csv: Option<PathBuf>,
     },
     /// Draws the paper-style figures of a results dir.
     Plot {
@@ -146,7 +151,7 @@ fn main() -> ExitCode {
         Command::Env(cmd) => env_cmd::run(cmd),
         Command::Run(args) => run_cmd::run(args),
         Command::Plan(args) => run_cmd::plan(args),
-        Command::Inspect { path } => run_cmd::inspect(&path),
+        Command::Inspect { path, csv } => run_cmd::inspect(&path, csv.as_deref()),
         Command::Plot { dir, out } => run_cmd::plot(&dir, out.as_deref()),
         Command::Batch(BatchArgs {
             command: Some(cmd), ..

@@ -524,10 +524,28 @@ pub fn batches(target: &Target) -> Result<(), CliError> {
 }
 
 /// `batchrl inspect PATH`.
-pub fn inspect(path: &Path) -> Result<(), CliError> {
+pub fn inspect(path: &Path, csv: Option<&Path>) -> Result<(), CliError> {
+    if csv.is_some() && !path.is_dir() {
+        return Err(CliError::BadInput(format!(
+            "{}: --csv needs a results dir (results/<spec>/<scale>), not a file",
+            path.display()
+        )));
+    }
     let text = eval::inspect(path).map_err(|e| CliError::BadInput(e.to_string()))?;
     if path.is_dir() {
         eval::write_summary(path).map_err(|e| CliError::BadInput(e.to_string()))?;
+    }
+    if let Some(out) = csv {
+        let results = eval::load_results(path).map_err(|e| CliError::BadInput(e.to_string()))?;
+        let mut w = batch_gen::Output::create(out)?;
+        let rows = eval::write_csv(&results, &mut w).map_err(|source| {
+            CliError::from(batch_gen::OutputError::Write {
+                path: out.to_owned(),
+                source,
+            })
+        })?;
+        w.commit()?;
+        eprintln!("batchrl: {rows} rows written to {}", out.display());
     }
     print!("{text}");
     Ok(())
