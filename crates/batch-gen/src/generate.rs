@@ -74,7 +74,11 @@ pub fn open_cached(path: &Path) -> Result<BatchFile, GenError> {
             header.kind
         )));
     }
-    let recomputed = if header.kind == "behavioral" {
+    let recomputed = if header.kind == crate::dataset::DATASET_KIND {
+        serde_json::from_value::<crate::dataset::DatasetCell>(header.config["cell"].clone())
+            .map_err(|e| identity(format!("its header's config is not a dataset import: {e}")))?
+            .hash()?
+    } else if header.kind == "behavioral" {
         serde_json::from_value::<BehavioralCell>(header.config.clone())
             .map_err(|e| identity(format!("its header's config is not a behavioural run: {e}")))?
             .hash()?

@@ -14,11 +14,17 @@
 //! file's bytes included) and cached: [`Cache::generate`] reuses a batch that
 //! exists and shares behavioural trainings between the batch types that need
 //! the same one. [`BatchFile`] opens a batch, checking its checksum.
+//!
+//! Recorded datasets become batches too: [`DatasetSource`] reads a Minari
+//! dataset and [`Cache::import`] turns it into a batch named by the hash of
+//! its bytes ([`dataset`]).
 
 mod buffer;
+pub mod dataset;
 mod evaluate;
 mod format;
 mod generate;
+pub mod minari;
 pub mod npz;
 pub mod output;
 mod progress;
@@ -26,12 +32,14 @@ mod recorder;
 mod spec;
 
 pub use buffer::{BufferDims, Prefix, ReplayBuffer, Transition};
+pub use dataset::{DATASET_KIND, DatasetCell, Imported};
 pub use evaluate::{Rollouts, episode_returns, eval_reset_seeds, mean_std};
 pub use format::{BatchError, BatchFile, BatchHeader, Column, FORMAT_VERSION, MAGIC, write_batch};
 pub use generate::{
     BehavioralOutcome, Cache, open_cached, rank_experts, replay_concurrent, set_aside_if_bad,
     train_behavioral,
 };
+pub use minari::{DatasetSource, ImportError};
 pub use output::{Output, OutputError};
 pub use progress::{Progress, Silent};
 pub use spec::{BATCH_KINDS, BatchCell, BatchKind, BehavioralCell, BehavioralConfig, ExpertConfig};

@@ -255,7 +255,11 @@ fn check(ok: bool, key: &str, value: impl std::fmt::Display, reason: &str) -> Re
     }
 }
 
-fn content_hash(what: &str, env: &str, body: &impl Serialize) -> Result<String, GenError> {
+pub(crate) fn content_hash(
+    what: &str,
+    env: &str,
+    body: &impl Serialize,
+) -> Result<String, GenError> {
     let model = mjenv::model_of(env)?.map(|m| m.sha256());
     let canonical = serde_json::json!({
         "format_version": FORMAT_VERSION,

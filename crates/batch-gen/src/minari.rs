@@ -1,0 +1,711 @@
+//! Reading a Minari dataset (Farama-Foundation/Minari 0.5): its
+//! `metadata.json` and the episodes of its HDF5 backend, checked, for
+//! [`crate::dataset`] to turn into a batch.
+//!
+//! A dataset directory holds `data/metadata.json` and `data/main_data.hdf5`
+//! (`MinariStorage.new` writes the JSON into the data path,
+//! `HDF5Storage._create` the HDF5 file beside it; `minari/utils.py` puts the
+//! data path at `<dataset>/data`). `metadata.json` holds `data_format`,
+//! `total_episodes`, `total_steps`, and `observation_space`,
+//! `action_space` and `env_spec` as JSON strings of their own
+//! (`serialize_space`, `EnvSpec.to_json`). The HDF5 file has one group
+//! `episode_{i}` per episode (`HDF5Storage.update_episodes`) holding
+//! `observations` (T + 1 rows: the reset observation and one per step),
+//! `actions`, `rewards`, `terminations` and `truncations` (T rows; h5py
+//! stores numpy's bool as an 8-bit enum FALSE/TRUE) and optionally an
+//! `infos` group with one dataset per info key, also T + 1 rows (the reset
+//! info first, `EpisodeBuffer.add_step_data`). Every dataset is chunked
+//! (`create_dataset(..., chunks=True, maxshape=(None, ...))`), uncompressed.
+
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use sha2::{Digest, Sha256};
+
+use crate::dataset::{DatasetCell, Episode, Physics};
+use crate::format::BatchError;
+
+/// The metadata file of a Minari data dir (`minari_storage.METADATA_FILE_NAME`).
+pub const METADATA_FILE: &str = "metadata.json";
+/// The HDF5 backend's data file (`hdf5_storage._MAIN_FILE_NAME`).
+pub const HDF5_FILE: &str = "main_data.hdf5";
+
+/// Errors of importing a dataset; each names the file and, for bad data,
+/// the key within it.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    /// The source is missing a file, holds malformed data, or does not fit
+    /// the task.
+    #[error("{}: {key}: {message}", path.display())]
+    Bad {
+        /// The file.
+        path: PathBuf,
+        /// The key in it (`episode_3/observations`, `env_spec`), or the file's name.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The dataset's task is not one of ours.
+    #[error(
+        "{}: env_spec: the dataset was recorded on '{id}', which batchrl does not have \
+         (its tasks: {}); name one with the same observation and action sizes with --env",
+        path.display(), mjenv::TASK_NAMES.join(", ")
+    )]
+    UnknownEnv {
+        /// The metadata file.
+        path: PathBuf,
+        /// The env id it names.
+        id: String,
+    },
+    /// Our task's physics state does not start with qpos and qvel.
+    #[error("{env}: its physics state does not hold qpos and qvel where batchrl expects them")]
+    NoStateLayout {
+        /// The task.
+        env: String,
+    },
+    /// The task could not be made.
+    #[error(transparent)]
+    Env(#[from] mjenv::EnvError),
+    /// The batch could not be written or an existing one read.
+    #[error(transparent)]
+    Batch(#[from] BatchError),
+    /// Hashing the batch's identity failed.
+    #[error(transparent)]
+    Gen(#[from] Box<crate::GenError>),
+}
+
+impl From<crate::GenError> for ImportError {
+    fn from(e: crate::GenError) -> Self {
+        match e {
+            crate::GenError::Env(e) => ImportError::Env(e),
+            crate::GenError::Batch(e) => ImportError::Batch(e),
+            other => ImportError::Gen(Box::new(other)),
+        }
+    }
+}
+
+impl ImportError {
+    /// Whether the error is the input's fault (exit 2) rather than a failed
+    /// write (exit 1).
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, ImportError::Batch(BatchError::Io { .. }))
+    }
+}
+
+fn bad(path: &Path, key: impl Into<String>, message: impl Into<String>) -> ImportError {
+    ImportError::Bad {
+        path: path.to_path_buf(),
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+/// Python's `json.dump` writes the non-finite floats of a space's bounds
+/// as the bare tokens `Infinity`, `-Infinity` and `NaN`, which JSON has
+/// not: they become `null` (outside strings), as nothing read here is a
+/// bound.
+fn python_json(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut in_string = false;
+    let mut escaped = false;
+    let mut rest = text;
+    while let Some(c) = rest.chars().next() {
+        if in_string {
+            in_string = c != '"' || escaped;
+            escaped = c == '\\' && !escaped;
+        } else if c == '"' {
+            in_string = true;
+        } else if let Some(token) = ["-Infinity", "Infinity", "NaN"]
+            .into_iter()
+            .find(|t| rest.starts_with(t))
+        {
+            out.push_str("null");
+            rest = &rest[token.len()..];
+            continue;
+        }
+        out.push(c);
+        rest = &rest[c.len_utf8()..];
+    }
+    out
+}
+
+/// A Box space of `metadata.json` (`minari.serialization.serialize_space`).
+#[derive(Clone, Debug, PartialEq)]
+struct BoxSpace {
+    dtype: String,
+    shape: Vec<usize>,
+}
+
+/// A Minari dataset found on disk, its metadata read and checked; the
+/// episodes are read by [`DatasetSource::read_episodes`].
+#[derive(Clone, Debug)]
+pub struct DatasetSource {
+    metadata_path: PathBuf,
+    data_path: PathBuf,
+    metadata: Value,
+    env_id: Option<String>,
+    observation: BoxSpace,
+    action: BoxSpace,
+    total_episodes: usize,
+    total_steps: usize,
+    physics: bool,
+}
+
+/// Row sizes the episodes must have: those of the task they are imported on.
+#[derive(Clone, Copy, Debug)]
+pub struct Shape {
+    /// Observation length.
+    pub obs: usize,
+    /// Action length.
+    pub action: usize,
+    /// `(nq, nv)` when the physics state is read.
+    pub physics: Option<(usize, usize)>,
+}
+
+impl DatasetSource {
+    /// Finds the dataset at `path` (a dataset directory holding `data/`, or
+    /// that data directory itself) and reads its metadata.
+    ///
+    /// # Errors
+    /// [`ImportError::Bad`] naming a missing file or a malformed key.
+    pub fn open(path: &Path) -> Result<DatasetSource, ImportError> {
+        let dir = if path.join("data").join(METADATA_FILE).is_file() {
+            path.join("data")
+        } else if path.join(METADATA_FILE).is_file() {
+            path.to_path_buf()
+        } else if path.is_dir() {
+            return Err(bad(
+                &path.join("data").join(METADATA_FILE),
+                METADATA_FILE,
+                "missing: a Minari dataset directory holds data/metadata.json and its data",
+            ));
+        } else {
+            return Err(bad(path, "dataset", "no such directory"));
+        };
+        let metadata_path = dir.join(METADATA_FILE);
+        let text = std::fs::read_to_string(&metadata_path)
+            .map_err(|e| bad(&metadata_path, METADATA_FILE, e.to_string()))?;
+        let metadata: Value = serde_json::from_str(&python_json(&text))
+            .map_err(|e| bad(&metadata_path, METADATA_FILE, format!("not JSON: {e}")))?;
+        let m = |key: &str, message: String| bad(&metadata_path, key, message);
+        let format = metadata["data_format"]
+            .as_str()
+            .ok_or_else(|| m("data_format", "missing or not a string".into()))?;
+        if format != "hdf5" {
+            return Err(m(
+                "data_format",
+                format!("'{format}': batchrl reads Minari's HDF5 backend (\"hdf5\")"),
+            ));
+        }
+        let data_path = dir.join(HDF5_FILE);
+        if !data_path.is_file() {
+            return Err(bad(
+                &data_path,
+                HDF5_FILE,
+                "missing: the HDF5 backend's data file",
+            ));
+        }
+        let count = |key: &str| {
+            metadata[key]
+                .as_u64()
+                .map(|n| n as usize)
+                .ok_or_else(|| m(key, "missing or not a count".into()))
+        };
+        let total_episodes = count("total_episodes")?;
+        let total_steps = count("total_steps")?;
+        let space = |key: &str| -> Result<BoxSpace, ImportError> {
+            let text = metadata[key]
+                .as_str()
+                .ok_or_else(|| m(key, "missing or not a serialized space".into()))?;
+            let v: Value = serde_json::from_str(&python_json(text))
+                .map_err(|e| m(key, format!("not a serialized space: {e}")))?;
+            if v["type"] != "Box" {
+                return Err(m(
+                    key,
+                    format!(
+                        "a {} space; batchrl imports Box spaces only",
+                        v["type"].as_str().unwrap_or("non-Box")
+                    ),
+                ));
+            }
+            let dtype = v["dtype"].as_str().unwrap_or_default().to_string();
+            if dtype != "float32" && dtype != "float64" {
+                return Err(m(
+                    key,
+                    format!("dtype '{dtype}'; batchrl imports float32 and float64 Boxes"),
+                ));
+            }
+            let shape: Option<Vec<usize>> = v["shape"].as_array().map(|s| {
+                s.iter()
+                    .filter_map(|d| d.as_u64().map(|d| d as usize))
+                    .collect()
+            });
+            match shape {
+                Some(shape) if shape.len() == 1 && shape[0] >= 1 => Ok(BoxSpace { dtype, shape }),
+                _ => Err(m(
+                    key,
+                    format!("shape {}: a flat Box is needed", v["shape"]),
+                )),
+            }
+        };
+        let observation = space("observation_space")?;
+        let action = space("action_space")?;
+        let env_id = match &metadata["env_spec"] {
+            Value::Null => None,
+            Value::String(text) => {
+                let spec: Value = serde_json::from_str(text)
+                    .map_err(|e| m("env_spec", format!("not a serialized EnvSpec: {e}")))?;
+                Some(
+                    spec["id"]
+                        .as_str()
+                        .ok_or_else(|| m("env_spec", "has no id".into()))?
+                        .to_string(),
+                )
+            }
+            other => {
+                return Err(m(
+                    "env_spec",
+                    format!("{other} is not a serialized EnvSpec"),
+                ));
+            }
+        };
+        let physics = Hdf5::open(&data_path)?.has_physics()?;
+        Ok(DatasetSource {
+            metadata_path,
+            data_path,
+            metadata,
+            env_id,
+            observation,
+            action,
+            total_episodes,
+            total_steps,
+            physics,
+        })
+    }
+
+    /// The task id of `metadata.json`'s `env_spec`, if it has one.
+    pub fn env_id(&self) -> Option<&str> {
+        self.env_id.as_deref()
+    }
+
+    /// The dataset's own name (`dataset_id`), if it has one.
+    pub fn dataset_id(&self) -> Option<&str> {
+        self.metadata["dataset_id"].as_str()
+    }
+
+    /// Whether the episodes' infos hold `qpos` and `qvel`.
+    pub fn has_physics(&self) -> bool {
+        self.physics
+    }
+
+    /// Steps in all (`total_steps`).
+    pub fn total_steps(&self) -> usize {
+        self.total_steps
+    }
+
+    /// The data file.
+    pub fn data_path(&self) -> &Path {
+        &self.data_path
+    }
+
+    /// What the batch header records of the source.
+    pub fn describe(&self) -> Value {
+        let meta = |k: &str| self.metadata.get(k).cloned().unwrap_or(Value::Null);
+        serde_json::json!({
+            "format": "minari-hdf5",
+            "dataset_id": meta("dataset_id"),
+            "env_spec_id": self.env_id,
+            "algorithm_name": meta("algorithm_name"),
+            "code_permalink": meta("code_permalink"),
+            "minari_version": meta("minari_version"),
+            "ref_min_score": meta("ref_min_score"),
+            "ref_max_score": meta("ref_max_score"),
+            "total_episodes": self.total_episodes,
+            "total_steps": self.total_steps,
+        })
+    }
+
+    /// sha256 over the bytes of `metadata.json` and the data file, each
+    /// framed by its name and length.
+    ///
+    /// # Errors
+    /// If a file cannot be read.
+    pub fn sha256(&self) -> Result<String, ImportError> {
+        let mut hasher = Sha256::new();
+        for (name, path) in [
+            (METADATA_FILE, &self.metadata_path),
+            (HDF5_FILE, &self.data_path),
+        ] {
+            let e = |err: std::io::Error| bad(path, name, err.to_string());
+            let mut file = File::open(path).map_err(e)?;
+            let len = file.metadata().map_err(e)?.len();
+            hasher.update(name.as_bytes());
+            hasher.update(len.to_le_bytes());
+            let mut chunk = vec![0u8; 1 << 20];
+            loop {
+                let n = file.read(&mut chunk).map_err(e)?;
+                if n == 0 {
+                    break;
+                }
+                hasher.update(&chunk[..n]);
+            }
+        }
+        Ok(hasher
+            .finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect())
+    }
+
+    /// The batch this dataset becomes on `env` (its own `env_spec` id when
+    /// `None`), its sizes checked against the task's.
+    ///
+    /// # Errors
+    /// [`ImportError::UnknownEnv`] for a task we do not have;
+    /// [`ImportError::Bad`] when the sizes differ or no task is named.
+    pub fn cell(&self, env: Option<&str>) -> Result<DatasetCell, ImportError> {
+        let env = match (env, &self.env_id) {
+            (Some(env), _) => env.to_string(),
+            (None, Some(id)) if mjenv::TASK_NAMES.contains(&id.as_str()) => id.clone(),
+            (None, Some(id)) => {
+                return Err(ImportError::UnknownEnv {
+                    path: self.metadata_path.clone(),
+                    id: id.clone(),
+                });
+            }
+            (None, None) => {
+                return Err(bad(
+                    &self.metadata_path,
+                    "env_spec",
+                    "absent: name the task with --env",
+                ));
+            }
+        };
+        let spec = mjenv::make(&env)?.spec().clone();
+        for (key, space, ours, what) in [
+            (
+                "observation_space",
+                &self.observation,
+                spec.obs_dim,
+                "observes",
+            ),
+            (
+                "action_space",
+                &self.action,
+                spec.act_dim,
+                "takes actions of",
+            ),
+        ] {
+            if space.shape[0] != ours {
+                return Err(bad(
+                    &self.metadata_path,
+                    key,
+                    format!("shape [{}], but {env} {what} {ours} values", space.shape[0]),
+                ));
+            }
+        }
+        Ok(DatasetCell {
+            env,
+            format: "minari-hdf5".into(),
+            source_sha256: self.sha256()?,
+        })
+    }
+
+    /// Reads and checks every episode in order, handing each to `f` with its
+    /// index: the shapes of `shape`, float observations, actions and
+    /// rewards, finite numbers, a termination or truncation on the last step
+    /// only, and the counts of `metadata.json`.
+    ///
+    /// # Errors
+    /// [`ImportError::Bad`] naming the file and key of the first defect, or
+    /// what `f` returns.
+    pub fn read_episodes(
+        &self,
+        shape: Shape,
+        f: &mut dyn FnMut(usize, &Episode) -> Result<(), ImportError>,
+    ) -> Result<(), ImportError> {
+        let h5 = Hdf5::open(&self.data_path)?;
+        let groups = h5.episode_groups()?;
+        if groups != self.total_episodes {
+            return Err(bad(
+                &self.data_path,
+                "/",
+                format!(
+                    "{groups} episode groups, but {METADATA_FILE}'s total_episodes is {}",
+                    self.total_episodes
+                ),
+            ));
+        }
+        let mut steps = 0;
+        for i in 0..self.total_episodes {
+            let episode = h5.episode(i, shape)?;
+            steps += episode.steps();
+            f(i, &episode)?;
+        }
+        if steps != self.total_steps {
+            return Err(bad(
+                &self.metadata_path,
+                "total_steps",
+                format!("{} but the episodes hold {steps} steps", self.total_steps),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The HDF5 file of a dataset, read through `rust-hdf5`.
+struct Hdf5 {
+    path: PathBuf,
+    file: rust_hdf5::H5File,
+}
+
+/// What a dataset's element type is, as far as importing goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Elements {
+    /// IEEE floats of this many bytes.
+    Float(u32),
+    /// One-byte integers, or an enum over one (h5py's bool: FALSE = 0, TRUE = 1).
+    Byte,
+    /// Anything else, described.
+    Other(&'static str),
+}
+
+fn elements(dt: &rust_hdf5::DatatypeMessage) -> Elements {
+    use rust_hdf5::DatatypeMessage as D;
+    match dt {
+        D::FloatingPoint { size, .. } => Elements::Float(*size),
+        D::FixedPoint { size: 1, .. } => Elements::Byte,
+        D::Enum { base, .. } if matches!(**base, D::FixedPoint { size: 1, .. }) => Elements::Byte,
+        D::FixedPoint { .. } => Elements::Other("an integer type"),
+        D::Enum { .. } => Elements::Other("an enum type"),
+        D::FixedString { .. } | D::VarLenString { .. } => Elements::Other("a string type"),
+        D::Compound { .. } => Elements::Other("a compound type"),
+        _ => Elements::Other("a non-numeric type"),
+    }
+}
+
+impl Hdf5 {
+    fn open(path: &Path) -> Result<Hdf5, ImportError> {
+        let file = rust_hdf5::H5File::open(path)
+            .map_err(|e| bad(path, HDF5_FILE, format!("not a readable HDF5 file: {e}")))?;
+        Ok(Hdf5 {
+            path: path.to_path_buf(),
+            file,
+        })
+    }
+
+    fn bad(&self, key: impl Into<String>, message: impl Into<String>) -> ImportError {
+        bad(&self.path, key, message)
+    }
+
+    /// The group at `path` (`a/b`), if there is one.
+    fn group(&self, path: &str) -> Option<rust_hdf5::H5Group> {
+        path.split('/')
+            .try_fold(self.file.root_group(), |g, name| g.group(name).ok())
+    }
+
+    /// Groups at the root named `episode_{i}`.
+    fn episode_groups(&self) -> Result<usize, ImportError> {
+        let names = self
+            .file
+            .root_group()
+            .group_names()
+            .map_err(|e| self.bad("/", e.to_string()))?;
+        Ok(names.iter().filter(|n| n.starts_with("episode_")).count())
+    }
+
+    /// Whether the first episode's infos hold `qpos` and `qvel`.
+    fn has_physics(&self) -> Result<bool, ImportError> {
+        let Some(infos) = self.group("episode_0/infos") else {
+            return Ok(false);
+        };
+        let names = infos
+            .dataset_names()
+            .map_err(|e| self.bad("episode_0/infos", e.to_string()))?;
+        Ok(names.iter().any(|n| n == "qpos") && names.iter().any(|n| n == "qvel"))
+    }
+
+    fn dataset(&self, key: &str) -> Result<rust_hdf5::H5Dataset, ImportError> {
+        self.file.dataset(key).map_err(|_| {
+            if self.group(key).is_some() {
+                self.bad(
+                    key,
+                    "a group, not an array (a Dict or Tuple space); batchrl imports Box spaces",
+                )
+            } else {
+                self.bad(key, "missing")
+            }
+        })
+    }
+
+    /// A float array of `rows × cols` (`cols == 0`: one dimension; `rows`
+    /// `None`: any), as f64, with its row count.
+    fn floats(
+        &self,
+        key: &str,
+        rows: Option<usize>,
+        cols: usize,
+    ) -> Result<(Vec<f64>, usize), ImportError> {
+        let ds = self.dataset(key)?;
+        let dt = ds.datatype().map_err(|e| self.bad(key, e.to_string()))?;
+        match elements(&dt) {
+            Elements::Float(4 | 8) => {}
+            Elements::Float(size) => {
+                return Err(self.bad(
+                    key,
+                    format!("{}-bit floats; float32 or float64 are needed", 8 * size),
+                ));
+            }
+            Elements::Byte => {
+                return Err(self.bad(key, "bytes or booleans; a float array is needed"));
+            }
+            Elements::Other(what) => {
+                return Err(self.bad(key, format!("{what}; a float array is needed")));
+            }
+        }
+        let dims = ds.shape();
+        let want_rank = if cols == 0 { 1 } else { 2 };
+        let shape_ok = dims.len() == want_rank
+            && (cols == 0 || dims[1] == cols)
+            && rows.is_none_or(|r| dims[0] == r);
+        if !shape_ok {
+            let want = match (rows, cols) {
+                (Some(r), 0) => format!("[{r}]"),
+                (Some(r), c) => format!("[{r}, {c}]"),
+                (None, 0) => "[T]".to_string(),
+                (None, c) => format!("[T, {c}]"),
+            };
+            return Err(self.bad(key, format!("shape {dims:?}, expected {want}")));
+        }
+        let values = ds
+            .read_numeric_as::<f64>()
+            .map_err(|e| self.bad(key, e.to_string()))?;
+        let width = cols.max(1);
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(self.bad(
+                key,
+                format!(
+                    "{} at row {}; a batch holds finite numbers only",
+                    values[i],
+                    i / width
+                ),
+            ));
+        }
+        Ok((values, dims[0]))
+    }
+
+    /// A flag per step: numpy bools (h5py's FALSE/TRUE enum over int8) or
+    /// 0/1 bytes.
+    fn flags(&self, key: &str, rows: usize) -> Result<Vec<bool>, ImportError> {
+        let ds = self.dataset(key)?;
+        let dt = ds.datatype().map_err(|e| self.bad(key, e.to_string()))?;
+        match elements(&dt) {
+            Elements::Byte => {}
+            Elements::Float(_) => return Err(self.bad(key, "floats; booleans are needed")),
+            Elements::Other(what) => {
+                return Err(self.bad(key, format!("{what}; booleans are needed")));
+            }
+        }
+        let dims = ds.shape();
+        if dims != [rows] {
+            return Err(self.bad(
+                key,
+                format!("shape {dims:?}, expected [{rows}] (one per action)"),
+            ));
+        }
+        let values = ds
+            .read_raw::<u8>()
+            .map_err(|e| self.bad(key, e.to_string()))?;
+        values
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| match v {
+                0 => Ok(false),
+                1 => Ok(true),
+                other => Err(self.bad(key, format!("{other} at row {i}; booleans are 0 or 1"))),
+            })
+            .collect()
+    }
+
+    /// Episode `i`, checked against `shape`.
+    fn episode(&self, i: usize, shape: Shape) -> Result<Episode, ImportError> {
+        let g = format!("episode_{i}");
+        if self.group(&g).is_none() {
+            return Err(self.bad(&g, "missing"));
+        }
+        let (actions, steps) = self.floats(&format!("{g}/actions"), None, shape.action)?;
+        if steps == 0 {
+            return Err(self.bad(format!("{g}/actions"), "no steps"));
+        }
+        let key = format!("{g}/observations");
+        let (observations, _) = self.floats(&key, Some(steps + 1), shape.obs).map_err(|e| {
+            match e {
+                ImportError::Bad { path, key, message } if message.starts_with("shape") => {
+                    ImportError::Bad {
+                        path,
+                        key,
+                        message: format!(
+                            "{message}: one row more than the {steps} actions (the reset observation)"
+                        ),
+                    }
+                }
+                other => other,
+            }
+        })?;
+        let (rewards, _) = self.floats(&format!("{g}/rewards"), Some(steps), 0)?;
+        let terminations = self.flags(&format!("{g}/terminations"), steps)?;
+        let truncations = self.flags(&format!("{g}/truncations"), steps)?;
+        for (name, flags) in [
+            ("terminations", &terminations),
+            ("truncations", &truncations),
+        ] {
+            if let Some(t) = flags[..steps - 1].iter().position(|&f| f) {
+                return Err(self.bad(
+                    format!("{g}/{name}"),
+                    format!("true at step {t} of {steps}: an episode ends at its last step"),
+                ));
+            }
+        }
+        if !terminations[steps - 1] && !truncations[steps - 1] {
+            return Err(self.bad(
+                format!("{g}/truncations"),
+                "the last step is neither terminated nor truncated: the episode is incomplete",
+            ));
+        }
+        let physics = match shape.physics {
+            None => None,
+            Some((nq, nv)) => {
+                let (mut qpos, _) = self.floats(&format!("{g}/infos/qpos"), Some(steps + 1), nq)?;
+                let (mut qvel, _) = self.floats(&format!("{g}/infos/qvel"), Some(steps + 1), nv)?;
+                // Row t is the state before step t; the last is after the final step.
+                qpos.truncate(steps * nq);
+                qvel.truncate(steps * nv);
+                Some(Physics { qpos, qvel })
+            }
+        };
+        Ok(Episode {
+            observations,
+            actions,
+            rewards,
+            terminations,
+            truncations,
+            physics,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn python_json_nulls_non_finite_tokens_outside_strings_only() {
+        let text = r#"{"low": [-Infinity, 1.5, NaN], "high": [Infinity], "s": "NaN \" Infinity"}"#;
+        let v: Value = serde_json::from_str(&python_json(text)).unwrap();
+        assert_eq!(v["low"], serde_json::json!([null, 1.5, null]));
+        assert_eq!(v["high"], serde_json::json!([null]));
+        assert_eq!(v["s"], "NaN \" Infinity");
+    }
+}
