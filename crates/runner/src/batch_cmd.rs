@@ -1,8 +1,8 @@
-//! `batchrl batch info FILE | batch export FILE --npz OUT`.
+//! `batchrl batch info FILE | batch export FILE --npz OUT | batch import PATH`.
 
 use std::path::{Path, PathBuf};
 
-use batch_gen::BatchFile;
+use batch_gen::{BatchFile, Cache, DatasetSource};
 use clap::Subcommand;
 
 use crate::error::CliError;
@@ -21,6 +21,19 @@ pub enum BatchCommand {
         /// The archive to write.
         #[arg(long)]
         npz: PathBuf,
+    },
+    /// Imports a Minari dataset (HDF5 backend) into the batch cache: prints
+    /// the batch file's path and a one-line summary.
+    Import {
+        /// The dataset directory (holding data/metadata.json and data/main_data.hdf5).
+        path: PathBuf,
+        /// The task to train and evaluate on (default: the dataset's env_spec
+        /// id); its observation and action sizes must match the dataset's.
+        #[arg(long)]
+        env: Option<String>,
+        /// The shared batch cache (default: results/.batches).
+        #[arg(long)]
+        cache: Option<PathBuf>,
     },
 }
 
@@ -66,6 +79,45 @@ pub fn run(cmd: BatchCommand) -> Result<(), CliError> {
             println!(
                 "config\n{}",
                 serde_json::to_string_pretty(&h.config).expect("JSON")
+            );
+            Ok(())
+        }
+        BatchCommand::Import { path, env, cache } => {
+            if let Some(env) = &env
+                && !mjenv::TASK_NAMES.contains(&env.as_str())
+            {
+                return Err(CliError::BadInput(format!(
+                    "--env: unknown env '{env}' (known: {})",
+                    mjenv::TASK_NAMES.join(", ")
+                )));
+            }
+            let cache =
+                Cache::new(cache.unwrap_or_else(|| PathBuf::from("results").join(".batches")));
+            let source = DatasetSource::open(&path)?;
+            let cell = source.cell(env.as_deref())?;
+            let imported = cache.import(&source, &cell)?;
+            let h = &imported.header;
+            println!("{}", imported.path.display());
+            eprintln!(
+                "batchrl: {} {} dataset {}: {} episodes, {} transitions ({} terminals, {} \
+                 truncations), mean episode return {:.3}, physics state: {}",
+                if imported.reused {
+                    "reused"
+                } else {
+                    "imported"
+                },
+                h.env,
+                source.dataset_id().unwrap_or("(unnamed)"),
+                h.episodes,
+                h.transitions,
+                imported.terminals,
+                imported.truncations,
+                h.mean_episode_return,
+                if h.dims.state > 0 {
+                    "from infos/qpos and infos/qvel"
+                } else {
+                    "none (Monte Carlo true values will be skipped)"
+                }
             );
             Ok(())
         }

@@ -51,3 +51,15 @@ impl From<batch_gen::npz::NpzError> for CliError {
         }
     }
 }
+
+impl From<batch_gen::ImportError> for CliError {
+    /// A dataset that is missing, malformed or does not fit the task is bad
+    /// input; a batch that cannot be written is a failure.
+    fn from(e: batch_gen::ImportError) -> Self {
+        if e.is_bad_input() {
+            CliError::BadInput(e.to_string())
+        } else {
+            CliError::Failed(e.to_string())
+        }
+    }
+}
