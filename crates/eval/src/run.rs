@@ -198,6 +198,15 @@ pub fn execute(
     // Where the run ran (the numbers are the same on every path and CPU).
     extra.insert("kernel_path".to_string(), nn::kernel_path().to_string());
     extra.insert("cpu".to_string(), nn::cpu_model());
+    // A batch without physics states (a dataset that records no qpos and
+    // qvel) has nothing to restore: its Monte Carlo true value is skipped,
+    // and the log says so, rather than being made up.
+    let true_values = batch.header().dims.state > 0;
+    if !true_values {
+        let why = NO_TRUE_VALUE.to_string();
+        log::warn!("{}: {why}", config.batch.display());
+        extra.insert("true_value".to_string(), why);
+    }
     let meta = RunMeta {
         config: serde_json::json!({ "run": config, "agent_resolved": agent.config() }),
         crate_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -259,7 +268,14 @@ pub fn execute(
                     })?;
                 }
             }
-            let r = evaluate_returns(&mut evaluator, agent.as_mut(), &batch, 0, &mut log)?;
+            let r = evaluate_returns(
+                &mut evaluator,
+                agent.as_mut(),
+                &batch,
+                true_values,
+                0,
+                &mut log,
+            )?;
             last_return = Some(r);
             log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, 0))?;
             log.flush()?;
@@ -309,6 +325,7 @@ pub fn execute(
                 &mut evaluator,
                 agent.as_mut(),
                 &batch,
+                true_values,
                 i,
                 &mut log,
             )?);
@@ -336,11 +353,18 @@ pub fn execute(
     Ok(Outcome::Finished)
 }
 
-/// Logs the return and the Monte Carlo true value at iteration `i`; returns the mean return.
+/// What the `true_value` entry of a run's metadata says when the batch has
+/// no physics state (no `/value/true` messages are logged then).
+pub const NO_TRUE_VALUE: &str = "skipped: the batch has no physics state (a dataset without \
+     infos/qpos and infos/qvel), so no Monte Carlo true value can be rolled out";
+
+/// Logs the return and, when `true_values`, the Monte Carlo true value at
+/// iteration `i`; returns the mean return.
 fn evaluate_returns(
     evaluator: &mut Evaluator,
     agent: &mut dyn Agent,
     batch: &BatchFile,
+    true_values: bool,
     i: u64,
     log: &mut RunLog,
 ) -> Result<f64, RunError> {
@@ -352,6 +376,9 @@ fn evaluate_returns(
         std,
         returns,
     })?;
+    if !true_values {
+        return Ok(mean);
+    }
     let mc = evaluator.true_value(agent, batch)?;
     log.log(&TrueValue {
         iteration: i,
