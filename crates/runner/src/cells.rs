@@ -7,7 +7,7 @@ use batch_gen::{BatchCell, BatchKind, BehavioralCell, Cache};
 use eval::run::RunConfig;
 
 use crate::error::CliError;
-use crate::spec::Spec;
+use crate::spec::{DatasetSpec, Spec};
 
 /// What a cell does.
 #[derive(Clone, Debug)]
@@ -16,6 +16,8 @@ pub enum Work {
     Behavioral(BehavioralCell),
     /// Generate (or find) a batch.
     Batch(BatchCell),
+    /// Import (or find) a dataset's batch.
+    Import(Box<DatasetSpec>),
     /// Train and evaluate an agent on a batch.
     Run(Box<RunConfig>),
 }
@@ -150,26 +152,43 @@ pub fn expand(spec: &Spec, layout: &Layout) -> Result<Vec<Cell>, CliError> {
         });
         batch_cells.push(cells.len() - 1);
     }
+    let mut runs = Vec::new();
     for &b in &batch_cells {
-        let Work::Batch(batch) = cells[b].work.clone() else {
+        let Work::Batch(batch) = &cells[b].work else {
             unreachable!("a batch cell")
         };
+        runs.push((
+            b,
+            batch.env.clone(),
+            batch.kind.name().to_string(),
+            batch.seed,
+        ));
+    }
+    // A dataset is one batch, whatever the seed: every seed's runs train on it.
+    for d in &spec.datasets {
+        let hash = d.cell.hash().map_err(gen_err)?;
+        cells.push(Cell {
+            id: format!("batch/{}/{}", d.cell.env, d.label),
+            done_marker: layout.cache.dataset_path(&d.cell).map_err(gen_err)?,
+            lock: layout.cache_lock(&format!("batch-{hash}")),
+            work: Work::Import(Box::new(d.clone())),
+            deps: Vec::new(),
+        });
+        for &seed in &spec.seeds {
+            runs.push((cells.len() - 1, d.cell.env.clone(), d.label.clone(), seed));
+        }
+    }
+    for (b, env, batch_kind, seed) in runs {
         for agent in &spec.agents {
-            let id = format!(
-                "run/{}/{}/{}/seed{}",
-                batch.env,
-                batch.kind.name(),
-                slug(&agent.label),
-                batch.seed
-            );
+            let id = format!("run/{env}/{batch_kind}/{}/seed{seed}", slug(&agent.label));
             let run = RunConfig {
-                env: batch.env.clone(),
-                batch_kind: batch.kind.name().to_string(),
+                env: env.clone(),
+                batch_kind: batch_kind.clone(),
                 // The batch cell's marker is its batch file.
                 batch: cells[b].done_marker.clone(),
                 label: agent.label.clone(),
                 agent: agent.config.clone(),
-                seed: batch.seed,
+                seed,
                 iterations: spec.iterations,
                 eval: spec.eval.clone(),
             };
@@ -325,7 +344,7 @@ pub fn failed_marker(cell: &Cell) -> PathBuf {
 pub fn kind(cell: &Cell) -> &'static str {
     match cell.work {
         Work::Behavioral(_) => "behavioral",
-        Work::Batch(_) => "batch",
+        Work::Batch(_) | Work::Import(_) => "batch",
         Work::Run(_) => "run",
     }
 }
@@ -347,6 +366,11 @@ pub fn describe(cell: &Cell) -> String {
                 format!("the behavioural buffer ({} steps)", behavioral.steps)
             }
         },
+        Work::Import(d) => format!(
+            "dataset {} ({})",
+            d.source.data_path().display(),
+            d.cell.format
+        ),
         Work::Run(r) => format!(
             "{} on {}, {} iterations",
             r.label, r.batch_kind, r.iterations

@@ -517,7 +517,10 @@ pub fn batches(target: &Target) -> Result<(), CliError> {
             list.join("\n")
         )));
     }
-    for c in keep.iter().filter(|c| matches!(c.work, Work::Batch(_))) {
+    for c in keep
+        .iter()
+        .filter(|c| matches!(c.work, Work::Batch(_) | Work::Import(_)))
+    {
         println!("{:<40} {}", c.id, c.done_marker.display());
     }
     Ok(())

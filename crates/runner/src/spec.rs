@@ -6,9 +6,9 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use agents::AgentConfig;
-use batch_gen::{BATCH_KINDS, BatchKind, BehavioralConfig};
+use batch_gen::{BATCH_KINDS, BatchKind, BehavioralConfig, DatasetCell, DatasetSource};
 use eval::protocol::EvalConfig;
-use serde::Deserialize;
+use serde::{Deserialize, Deserializer};
 use toml::Spanned;
 
 use crate::error::CliError;
@@ -22,6 +22,57 @@ fn default_iterations() -> Spanned<u64> {
     Spanned::new(0..0, 1_000_000)
 }
 
+/// No envs: a spec whose batches are all datasets needs none.
+fn no_envs() -> Spanned<Vec<Spanned<String>>> {
+    Spanned::new(0..0, Vec::new())
+}
+
+/// One entry of `batches`: a batch type's name, or a dataset to import,
+/// `{ dataset = "DIR", env = "...", name = "..." }`.
+#[derive(Clone)]
+enum BatchEntry {
+    Type(String),
+    Dataset(DatasetEntry),
+}
+
+/// A dataset entry of `batches`.
+#[derive(Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DatasetEntry {
+    /// The Minari dataset directory, relative to the spec file's directory.
+    dataset: String,
+    /// The task (default: the dataset's `env_spec` id).
+    #[serde(default)]
+    env: Option<String>,
+    /// The batch's label in result paths and figures (default: the
+    /// directory's name).
+    #[serde(default)]
+    name: Option<String>,
+}
+
+impl<'de> Deserialize<'de> for BatchEntry {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Entry;
+        impl<'de> serde::de::Visitor<'de> for Entry {
+            type Value = BatchEntry;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a batch type's name or a table { dataset = \"DIR\" }")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<BatchEntry, E> {
+                Ok(BatchEntry::Type(v.to_string()))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<BatchEntry, A::Error> {
+                DatasetEntry::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+                    .map(BatchEntry::Dataset)
+            }
+        }
+        d.deserialize_any(Entry)
+    }
+}
+
 /// A spec file as written.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -29,8 +80,9 @@ struct SpecFile {
     name: Spanned<String>,
     #[serde(default)]
     description: String,
+    #[serde(default = "no_envs")]
     envs: Spanned<Vec<Spanned<String>>>,
-    batches: Spanned<Vec<Spanned<String>>>,
+    batches: Spanned<Vec<Spanned<BatchEntry>>>,
     agents: Spanned<Vec<AgentEntry>>,
     #[serde(default = "default_seeds")]
     seeds: Spanned<Vec<u64>>,
@@ -65,7 +117,7 @@ struct ScaleFile {
     #[serde(default)]
     envs: Option<Spanned<Vec<Spanned<String>>>>,
     #[serde(default)]
-    batches: Option<Spanned<Vec<Spanned<String>>>>,
+    batches: Option<Spanned<Vec<Spanned<BatchEntry>>>>,
     #[serde(default)]
     seeds: Option<Spanned<Vec<u64>>>,
     #[serde(default)]
@@ -170,8 +222,10 @@ pub struct Spec {
     pub scale: String,
     /// Tasks.
     pub envs: Vec<String>,
-    /// Batch types with their settings at this scale.
+    /// Batch types with their settings at this scale (each on every env).
     pub batches: Vec<BatchKind>,
+    /// Datasets imported as batches (each on its own env).
+    pub datasets: Vec<DatasetSpec>,
     /// Agents.
     pub agents: Vec<AgentSpec>,
     /// Seeds.
@@ -180,6 +234,17 @@ pub struct Spec {
     pub iterations: u64,
     /// The evaluation protocol.
     pub eval: EvalConfig,
+}
+
+/// A dataset batch of a resolved spec.
+#[derive(Clone, Debug)]
+pub struct DatasetSpec {
+    /// Its label (result paths, figures).
+    pub label: String,
+    /// The dataset, its metadata read.
+    pub source: DatasetSource,
+    /// The batch it becomes (its env and content hash).
+    pub cell: DatasetCell,
 }
 
 /// The largest spec read: specs are a few kilobytes, and a path such as
@@ -364,17 +429,25 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
             ));
         }
     }
-    if envs.is_empty() {
-        return Err(ctx.err(envs_span, "envs", "lists no env"));
-    }
-    let batch_names = overrides
+    let batch_entries = overrides
         .and_then(|o| o.batches.clone())
         .unwrap_or_else(|| file.batches.clone());
-    if batch_names.get_ref().is_empty() {
-        return Err(ctx.err(batch_names.span(), "batches", "lists no batch type"));
+    if batch_entries.get_ref().is_empty() {
+        return Err(ctx.err(batch_entries.span(), "batches", "lists no batch type"));
     }
-    let batch_names = batch_names.into_inner();
+    let mut batch_names = Vec::new();
+    let mut datasets = Vec::new();
+    for entry in batch_entries.into_inner() {
+        let span = entry.span();
+        match entry.into_inner() {
+            BatchEntry::Type(name) => batch_names.push(Spanned::new(span, name)),
+            BatchEntry::Dataset(d) => datasets.push(resolve_dataset(&ctx, span, d)?),
+        }
+    }
     no_duplicates(&ctx, "batches", &batch_names)?;
+    if envs.is_empty() && !batch_names.is_empty() {
+        return Err(ctx.err(envs_span, "envs", "lists no env"));
+    }
     let seeds = overrides
         .and_then(|o| o.seeds.clone())
         .unwrap_or_else(|| file.seeds.clone());
@@ -508,6 +581,20 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         agents.retain(|a| subset.iter().any(|w| w.get_ref() == &a.label));
     }
 
+    for (i, (span, d)) in datasets.iter().enumerate() {
+        let clash = BATCH_KINDS.contains(&d.label.as_str())
+            || datasets[..i].iter().any(|(_, o)| o.label == d.label);
+        if clash {
+            return Err(ctx.err(
+                span.clone(),
+                "batches.name",
+                format!(
+                    "'{}' names another batch too; give this dataset a `name` of its own",
+                    d.label
+                ),
+            ));
+        }
+    }
     let env_names: Vec<String> = envs.iter().map(|e| e.get_ref().clone()).collect();
     check_memory(&ctx, &env_names, &batches)?;
 
@@ -520,11 +607,73 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         scale: scale.to_string(),
         envs: envs.into_iter().map(Spanned::into_inner).collect(),
         batches,
+        datasets: datasets.into_iter().map(|(_, d)| d).collect(),
         agents,
         seeds: seeds.into_inner(),
         iterations: iterations.into_inner(),
         eval,
     })
+}
+
+/// A dataset entry resolved: its directory (relative to the spec file's),
+/// metadata, env and label.
+fn resolve_dataset(
+    ctx: &Ctx<'_>,
+    span: Range<usize>,
+    entry: DatasetEntry,
+) -> Result<(Range<usize>, DatasetSpec), CliError> {
+    let dir = ctx
+        .path
+        .parent()
+        .map_or_else(|| PathBuf::from(&entry.dataset), |p| p.join(&entry.dataset));
+    let source =
+        DatasetSource::open(&dir).map_err(|e| ctx.err(span.clone(), "batches.dataset", e))?;
+    if let Some(env) = &entry.env
+        && !mjenv::TASK_NAMES.contains(&env.as_str())
+    {
+        return Err(ctx.err(
+            span,
+            "batches.env",
+            format!(
+                "unknown env '{env}' (known: {})",
+                mjenv::TASK_NAMES.join(", ")
+            ),
+        ));
+    }
+    let cell = source
+        .cell(entry.env.as_deref())
+        .map_err(|e| ctx.err(span.clone(), "batches.dataset", e))?;
+    let label = match entry.name {
+        Some(name) => name,
+        None => std::path::Path::new(&entry.dataset)
+            .components()
+            .next_back()
+            .map(|c| c.as_os_str().to_string_lossy().into_owned())
+            .unwrap_or_default(),
+    };
+    let ok = (1..=64).contains(&label.len())
+        && label
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        && !label.chars().all(|c| c == '.');
+    if !ok {
+        return Err(ctx.err(
+            span,
+            "batches.name",
+            format!(
+                "'{label}': a dataset batch's label names a results dir: 1 to 64 letters, \
+                 digits, '-', '_' and '.' (set `name`)"
+            ),
+        ));
+    }
+    Ok((
+        span,
+        DatasetSpec {
+            label,
+            source,
+            cell,
+        },
+    ))
 }
 
 /// A spec's or scale's name, which names a results dir: 1 to 64 letters,

@@ -301,6 +301,13 @@ fn run_cell(
                 .map_err(|e| e.to_string())?;
             Ok(End::Finished)
         }
+        Work::Import(d) => {
+            layout
+                .cache
+                .import(&d.source, &d.cell)
+                .map_err(|e| e.to_string())?;
+            Ok(End::Finished)
+        }
         Work::Run(config) => {
             let log = layout.log(&config.env, &config.batch_kind, &config.label, config.seed);
             let ckpt =
