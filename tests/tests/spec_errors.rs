@@ -116,6 +116,40 @@ fn each_class_of_bad_spec_is_one_clear_message_with_exit_2() {
             vec!["duplicate-key.toml:6:1", "`iterations`", "duplicate key"],
         ),
         (
+            "missing-dataset",
+            edit(
+                3,
+                r#"batches = ["random", { dataset = "no-such-dataset" }]"#,
+            ),
+            vec![],
+            vec![
+                "missing-dataset.toml:3:22",
+                "batches.dataset",
+                "no-such-dataset",
+                "no such directory",
+            ],
+        ),
+        (
+            "dataset-key",
+            edit(3, r#"batches = [{ dataset = "d", envs = "Hopper-v1" }]"#),
+            vec![],
+            vec![
+                "dataset-key.toml:3:29",
+                "batches",
+                "unknown field `envs`",
+                "`env`",
+            ],
+        ),
+        (
+            "batch-entry-type",
+            edit(3, "batches = [3]"),
+            vec![],
+            vec![
+                "batch-entry-type.toml:3:12",
+                "a batch type's name or a table",
+            ],
+        ),
+        (
             "unknown-top-key",
             edit(5, "iterations = 100\ncolour = \"blue\""),
             vec![],
