@@ -25,6 +25,8 @@ mod evaluate;
 mod format;
 mod generate;
 pub mod minari;
+mod minari_arrow;
+mod minari_hdf5;
 pub mod npz;
 pub mod output;
 mod progress;

@@ -1,21 +1,18 @@
 //! Reading a Minari dataset (Farama-Foundation/Minari 0.5): its
-//! `metadata.json` and the episodes of its HDF5 backend, checked, for
+//! `metadata.json` and its episodes, from either storage backend
+//! ([`crate::minari_hdf5`], [`crate::minari_arrow`]), checked, for
 //! [`crate::dataset`] to turn into a batch.
 //!
-//! A dataset directory holds `data/metadata.json` and `data/main_data.hdf5`
-//! (`MinariStorage.new` writes the JSON into the data path,
-//! `HDF5Storage._create` the HDF5 file beside it; `minari/utils.py` puts the
-//! data path at `<dataset>/data`). `metadata.json` holds `data_format`,
+//! A dataset directory holds `data/metadata.json` and the backend's data
+//! beside it (`MinariStorage.new` writes the JSON into the data path;
+//! `minari/utils.py` puts the data path at `<dataset>/data`).
+//! `metadata.json` holds `data_format` (`hdf5` or `arrow`),
 //! `total_episodes`, `total_steps`, and `observation_space`,
 //! `action_space` and `env_spec` as JSON strings of their own
-//! (`serialize_space`, `EnvSpec.to_json`). The HDF5 file has one group
-//! `episode_{i}` per episode (`HDF5Storage.update_episodes`) holding
-//! `observations` (T + 1 rows: the reset observation and one per step),
-//! `actions`, `rewards`, `terminations` and `truncations` (T rows; h5py
-//! stores numpy's bool as an 8-bit enum FALSE/TRUE) and optionally an
-//! `infos` group with one dataset per info key, also T + 1 rows (the reset
-//! info first, `EpisodeBuffer.add_step_data`). Every dataset is chunked
-//! (`create_dataset(..., chunks=True, maxshape=(None, ...))`), uncompressed.
+//! (`serialize_space`, `EnvSpec.to_json`). Every episode has T + 1
+//! observations (the reset observation and one per step), T actions,
+//! rewards, terminations and truncations, and optionally infos of T + 1
+//! rows per key (the reset info first, `EpisodeBuffer.add_step_data`).
 
 use std::fs::File;
 use std::io::Read;
@@ -24,8 +21,10 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
-use crate::dataset::{DatasetCell, Episode, Physics};
+use crate::dataset::{DatasetCell, Episode};
 use crate::format::BatchError;
+use crate::minari_arrow::Arrow;
+use crate::minari_hdf5::Hdf5;
 
 /// The metadata file of a Minari data dir (`minari_storage.METADATA_FILE_NAME`).
 pub const METADATA_FILE: &str = "metadata.json";
@@ -94,12 +93,63 @@ impl ImportError {
     }
 }
 
-fn bad(path: &Path, key: impl Into<String>, message: impl Into<String>) -> ImportError {
+pub(crate) fn bad(path: &Path, key: impl Into<String>, message: impl Into<String>) -> ImportError {
     ImportError::Bad {
         path: path.to_path_buf(),
         key: key.into(),
         message: message.into(),
     }
+}
+
+/// Refuses the first NaN or infinity of `values` (rows of `cols`, 0 for one
+/// dimension), naming its row.
+pub(crate) fn check_finite(
+    path: &Path,
+    key: &str,
+    values: &[f64],
+    cols: usize,
+) -> Result<(), ImportError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(bad(
+            path,
+            key,
+            format!(
+                "{} at row {}; a batch holds finite numbers only",
+                values[i],
+                i / cols.max(1)
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// An episode ends on its last step, by a termination or a truncation
+/// (`DataCollector._flush_to_storage` marks a cut episode truncated), and
+/// not before.
+pub(crate) fn check_ends(
+    path: &Path,
+    episode: &str,
+    terminations: &[bool],
+    truncations: &[bool],
+) -> Result<(), ImportError> {
+    let steps = terminations.len();
+    for (name, flags) in [("terminations", terminations), ("truncations", truncations)] {
+        if let Some(t) = flags[..steps - 1].iter().position(|&f| f) {
+            return Err(bad(
+                path,
+                format!("{episode}/{name}"),
+                format!("true at step {t} of {steps}: an episode ends at its last step"),
+            ));
+        }
+    }
+    if !terminations[steps - 1] && !truncations[steps - 1] {
+        return Err(bad(
+            path,
+            format!("{episode}/truncations"),
+            "the last step is neither terminated nor truncated: the episode is incomplete",
+        ));
+    }
+    Ok(())
 }
 
 /// Python's `json.dump` writes the non-finite floats of a space's bounds
@@ -144,6 +194,7 @@ struct BoxSpace {
 pub struct DatasetSource {
     metadata_path: PathBuf,
     data_path: PathBuf,
+    backend: Backend,
     metadata: Value,
     env_id: Option<String>,
     observation: BoxSpace,
@@ -151,6 +202,24 @@ pub struct DatasetSource {
     total_episodes: usize,
     total_steps: usize,
     physics: bool,
+}
+
+/// Minari's two storage backends (`metadata.json`'s `data_format`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Backend {
+    /// `main_data.hdf5`, one group per episode ([`crate::minari_hdf5`]).
+    Hdf5,
+    /// One directory of Arrow IPC files per episode ([`crate::minari_arrow`]).
+    Arrow,
+}
+
+impl Backend {
+    fn format(self) -> &'static str {
+        match self {
+            Backend::Hdf5 => "minari-hdf5",
+            Backend::Arrow => "minari-arrow",
+        }
+    }
 }
 
 /// Row sizes the episodes must have: those of the task they are imported on.
@@ -193,14 +262,17 @@ impl DatasetSource {
         let format = metadata["data_format"]
             .as_str()
             .ok_or_else(|| m("data_format", "missing or not a string".into()))?;
-        if format != "hdf5" {
-            return Err(m(
-                "data_format",
-                format!("'{format}': batchrl reads Minari's HDF5 backend (\"hdf5\")"),
-            ));
-        }
-        let data_path = dir.join(HDF5_FILE);
-        if !data_path.is_file() {
+        let (backend, data_path) = match format {
+            "hdf5" => (Backend::Hdf5, dir.join(HDF5_FILE)),
+            "arrow" => (Backend::Arrow, dir.clone()),
+            other => {
+                return Err(m(
+                    "data_format",
+                    format!("'{other}': Minari's backends are \"hdf5\" and \"arrow\""),
+                ));
+            }
+        };
+        if backend == Backend::Hdf5 && !data_path.is_file() {
             return Err(bad(
                 &data_path,
                 HDF5_FILE,
@@ -271,10 +343,15 @@ impl DatasetSource {
                 ));
             }
         };
-        let physics = Hdf5::open(&data_path)?.has_physics()?;
+        let physics = match backend {
+            Backend::Hdf5 => Hdf5::open(&data_path)?.has_physics()?,
+            Backend::Arrow if total_episodes == 0 => false,
+            Backend::Arrow => Arrow::new(&data_path).has_physics()?,
+        };
         Ok(DatasetSource {
             metadata_path,
             data_path,
+            backend,
             metadata,
             env_id,
             observation,
@@ -305,7 +382,7 @@ impl DatasetSource {
         self.total_steps
     }
 
-    /// The data file.
+    /// The data file (HDF5) or directory (Arrow).
     pub fn data_path(&self) -> &Path {
         &self.data_path
     }
@@ -314,7 +391,7 @@ impl DatasetSource {
     pub fn describe(&self) -> Value {
         let meta = |k: &str| self.metadata.get(k).cloned().unwrap_or(Value::Null);
         serde_json::json!({
-            "format": "minari-hdf5",
+            "format": self.backend.format(),
             "dataset_id": meta("dataset_id"),
             "env_spec_id": self.env_id,
             "algorithm_name": meta("algorithm_name"),
@@ -327,17 +404,20 @@ impl DatasetSource {
         })
     }
 
-    /// sha256 over the bytes of `metadata.json` and the data file, each
-    /// framed by its name and length.
+    /// sha256 over the bytes of `metadata.json` and the data files (the
+    /// HDF5 file, or every file of every episode's directory), each framed
+    /// by its name relative to the data directory and its length.
     ///
     /// # Errors
     /// If a file cannot be read.
     pub fn sha256(&self) -> Result<String, ImportError> {
+        let mut files = vec![(METADATA_FILE.to_string(), self.metadata_path.clone())];
+        match self.backend {
+            Backend::Hdf5 => files.push((HDF5_FILE.to_string(), self.data_path.clone())),
+            Backend::Arrow => files.extend(Arrow::new(&self.data_path).files(self.total_episodes)?),
+        }
         let mut hasher = Sha256::new();
-        for (name, path) in [
-            (METADATA_FILE, &self.metadata_path),
-            (HDF5_FILE, &self.data_path),
-        ] {
+        for (name, path) in &files {
             let e = |err: std::io::Error| bad(path, name, err.to_string());
             let mut file = File::open(path).map_err(e)?;
             let len = file.metadata().map_err(e)?.len();
@@ -408,7 +488,7 @@ impl DatasetSource {
         }
         Ok(DatasetCell {
             env,
-            format: "minari-hdf5".into(),
+            format: self.backend.format().into(),
             source_sha256: self.sha256()?,
         })
     }
@@ -426,23 +506,35 @@ impl DatasetSource {
         shape: Shape,
         f: &mut dyn FnMut(usize, &Episode) -> Result<(), ImportError>,
     ) -> Result<(), ImportError> {
-        let h5 = Hdf5::open(&self.data_path)?;
-        let groups = h5.episode_groups()?;
-        if groups != self.total_episodes {
-            return Err(bad(
-                &self.data_path,
-                "/",
-                format!(
-                    "{groups} episode groups, but {METADATA_FILE}'s total_episodes is {}",
-                    self.total_episodes
-                ),
-            ));
-        }
         let mut steps = 0;
-        for i in 0..self.total_episodes {
-            let episode = h5.episode(i, shape)?;
+        let mut each = |i: usize, episode: Episode| -> Result<(), ImportError> {
             steps += episode.steps();
-            f(i, &episode)?;
+            f(i, &episode)
+        };
+        match self.backend {
+            Backend::Hdf5 => {
+                let h5 = Hdf5::open(&self.data_path)?;
+                let groups = h5.episode_groups()?;
+                if groups != self.total_episodes {
+                    return Err(bad(
+                        &self.data_path,
+                        "/",
+                        format!(
+                            "{groups} episode groups, but {METADATA_FILE}'s total_episodes is {}",
+                            self.total_episodes
+                        ),
+                    ));
+                }
+                for i in 0..self.total_episodes {
+                    each(i, h5.episode(i, shape)?)?;
+                }
+            }
+            Backend::Arrow => {
+                let arrow = Arrow::new(&self.data_path);
+                for i in 0..self.total_episodes {
+                    each(i, arrow.episode(i, shape)?)?;
+                }
+            }
         }
         if steps != self.total_steps {
             return Err(bad(
@@ -452,247 +544,6 @@ impl DatasetSource {
             ));
         }
         Ok(())
-    }
-}
-
-/// The HDF5 file of a dataset, read through `rust-hdf5`.
-struct Hdf5 {
-    path: PathBuf,
-    file: rust_hdf5::H5File,
-}
-
-/// What a dataset's element type is, as far as importing goes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Elements {
-    /// IEEE floats of this many bytes.
-    Float(u32),
-    /// One-byte integers, or an enum over one (h5py's bool: FALSE = 0, TRUE = 1).
-    Byte,
-    /// Anything else, described.
-    Other(&'static str),
-}
-
-fn elements(dt: &rust_hdf5::DatatypeMessage) -> Elements {
-    use rust_hdf5::DatatypeMessage as D;
-    match dt {
-        D::FloatingPoint { size, .. } => Elements::Float(*size),
-        D::FixedPoint { size: 1, .. } => Elements::Byte,
-        D::Enum { base, .. } if matches!(**base, D::FixedPoint { size: 1, .. }) => Elements::Byte,
-        D::FixedPoint { .. } => Elements::Other("an integer type"),
-        D::Enum { .. } => Elements::Other("an enum type"),
-        D::FixedString { .. } | D::VarLenString { .. } => Elements::Other("a string type"),
-        D::Compound { .. } => Elements::Other("a compound type"),
-        _ => Elements::Other("a non-numeric type"),
-    }
-}
-
-impl Hdf5 {
-    fn open(path: &Path) -> Result<Hdf5, ImportError> {
-        let file = rust_hdf5::H5File::open(path)
-            .map_err(|e| bad(path, HDF5_FILE, format!("not a readable HDF5 file: {e}")))?;
-        Ok(Hdf5 {
-            path: path.to_path_buf(),
-            file,
-        })
-    }
-
-    fn bad(&self, key: impl Into<String>, message: impl Into<String>) -> ImportError {
-        bad(&self.path, key, message)
-    }
-
-    /// The group at `path` (`a/b`), if there is one.
-    fn group(&self, path: &str) -> Option<rust_hdf5::H5Group> {
-        path.split('/')
-            .try_fold(self.file.root_group(), |g, name| g.group(name).ok())
-    }
-
-    /// Groups at the root named `episode_{i}`.
-    fn episode_groups(&self) -> Result<usize, ImportError> {
-        let names = self
-            .file
-            .root_group()
-            .group_names()
-            .map_err(|e| self.bad("/", e.to_string()))?;
-        Ok(names.iter().filter(|n| n.starts_with("episode_")).count())
-    }
-
-    /// Whether the first episode's infos hold `qpos` and `qvel`.
-    fn has_physics(&self) -> Result<bool, ImportError> {
-        let Some(infos) = self.group("episode_0/infos") else {
-            return Ok(false);
-        };
-        let names = infos
-            .dataset_names()
-            .map_err(|e| self.bad("episode_0/infos", e.to_string()))?;
-        Ok(names.iter().any(|n| n == "qpos") && names.iter().any(|n| n == "qvel"))
-    }
-
-    fn dataset(&self, key: &str) -> Result<rust_hdf5::H5Dataset, ImportError> {
-        self.file.dataset(key).map_err(|_| {
-            if self.group(key).is_some() {
-                self.bad(
-                    key,
-                    "a group, not an array (a Dict or Tuple space); batchrl imports Box spaces",
-                )
-            } else {
-                self.bad(key, "missing")
-            }
-        })
-    }
-
-    /// A float array of `rows × cols` (`cols == 0`: one dimension; `rows`
-    /// `None`: any), as f64, with its row count.
-    fn floats(
-        &self,
-        key: &str,
-        rows: Option<usize>,
-        cols: usize,
-    ) -> Result<(Vec<f64>, usize), ImportError> {
-        let ds = self.dataset(key)?;
-        let dt = ds.datatype().map_err(|e| self.bad(key, e.to_string()))?;
-        match elements(&dt) {
-            Elements::Float(4 | 8) => {}
-            Elements::Float(size) => {
-                return Err(self.bad(
-                    key,
-                    format!("{}-bit floats; float32 or float64 are needed", 8 * size),
-                ));
-            }
-            Elements::Byte => {
-                return Err(self.bad(key, "bytes or booleans; a float array is needed"));
-            }
-            Elements::Other(what) => {
-                return Err(self.bad(key, format!("{what}; a float array is needed")));
-            }
-        }
-        let dims = ds.shape();
-        let want_rank = if cols == 0 { 1 } else { 2 };
-        let shape_ok = dims.len() == want_rank
-            && (cols == 0 || dims[1] == cols)
-            && rows.is_none_or(|r| dims[0] == r);
-        if !shape_ok {
-            let want = match (rows, cols) {
-                (Some(r), 0) => format!("[{r}]"),
-                (Some(r), c) => format!("[{r}, {c}]"),
-                (None, 0) => "[T]".to_string(),
-                (None, c) => format!("[T, {c}]"),
-            };
-            return Err(self.bad(key, format!("shape {dims:?}, expected {want}")));
-        }
-        let values = ds
-            .read_numeric_as::<f64>()
-            .map_err(|e| self.bad(key, e.to_string()))?;
-        let width = cols.max(1);
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(self.bad(
-                key,
-                format!(
-                    "{} at row {}; a batch holds finite numbers only",
-                    values[i],
-                    i / width
-                ),
-            ));
-        }
-        Ok((values, dims[0]))
-    }
-
-    /// A flag per step: numpy bools (h5py's FALSE/TRUE enum over int8) or
-    /// 0/1 bytes.
-    fn flags(&self, key: &str, rows: usize) -> Result<Vec<bool>, ImportError> {
-        let ds = self.dataset(key)?;
-        let dt = ds.datatype().map_err(|e| self.bad(key, e.to_string()))?;
-        match elements(&dt) {
-            Elements::Byte => {}
-            Elements::Float(_) => return Err(self.bad(key, "floats; booleans are needed")),
-            Elements::Other(what) => {
-                return Err(self.bad(key, format!("{what}; booleans are needed")));
-            }
-        }
-        let dims = ds.shape();
-        if dims != [rows] {
-            return Err(self.bad(
-                key,
-                format!("shape {dims:?}, expected [{rows}] (one per action)"),
-            ));
-        }
-        let values = ds
-            .read_raw::<u8>()
-            .map_err(|e| self.bad(key, e.to_string()))?;
-        values
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| match v {
-                0 => Ok(false),
-                1 => Ok(true),
-                other => Err(self.bad(key, format!("{other} at row {i}; booleans are 0 or 1"))),
-            })
-            .collect()
-    }
-
-    /// Episode `i`, checked against `shape`.
-    fn episode(&self, i: usize, shape: Shape) -> Result<Episode, ImportError> {
-        let g = format!("episode_{i}");
-        if self.group(&g).is_none() {
-            return Err(self.bad(&g, "missing"));
-        }
-        let (actions, steps) = self.floats(&format!("{g}/actions"), None, shape.action)?;
-        if steps == 0 {
-            return Err(self.bad(format!("{g}/actions"), "no steps"));
-        }
-        let key = format!("{g}/observations");
-        let (observations, _) = self.floats(&key, Some(steps + 1), shape.obs).map_err(|e| {
-            match e {
-                ImportError::Bad { path, key, message } if message.starts_with("shape") => {
-                    ImportError::Bad {
-                        path,
-                        key,
-                        message: format!(
-                            "{message}: one row more than the {steps} actions (the reset observation)"
-                        ),
-                    }
-                }
-                other => other,
-            }
-        })?;
-        let (rewards, _) = self.floats(&format!("{g}/rewards"), Some(steps), 0)?;
-        let terminations = self.flags(&format!("{g}/terminations"), steps)?;
-        let truncations = self.flags(&format!("{g}/truncations"), steps)?;
-        for (name, flags) in [
-            ("terminations", &terminations),
-            ("truncations", &truncations),
-        ] {
-            if let Some(t) = flags[..steps - 1].iter().position(|&f| f) {
-                return Err(self.bad(
-                    format!("{g}/{name}"),
-                    format!("true at step {t} of {steps}: an episode ends at its last step"),
-                ));
-            }
-        }
-        if !terminations[steps - 1] && !truncations[steps - 1] {
-            return Err(self.bad(
-                format!("{g}/truncations"),
-                "the last step is neither terminated nor truncated: the episode is incomplete",
-            ));
-        }
-        let physics = match shape.physics {
-            None => None,
-            Some((nq, nv)) => {
-                let (mut qpos, _) = self.floats(&format!("{g}/infos/qpos"), Some(steps + 1), nq)?;
-                let (mut qvel, _) = self.floats(&format!("{g}/infos/qvel"), Some(steps + 1), nv)?;
-                // Row t is the state before step t; the last is after the final step.
-                qpos.truncate(steps * nq);
-                qvel.truncate(steps * nv);
-                Some(Physics { qpos, qvel })
-            }
-        };
-        Ok(Episode {
-            observations,
-            actions,
-            rewards,
-            terminations,
-            truncations,
-            physics,
-        })
     }
 }
 

@@ -22,10 +22,10 @@ pub enum BatchCommand {
         #[arg(long)]
         npz: PathBuf,
     },
-    /// Imports a Minari dataset (HDF5 backend) into the batch cache: prints
+    /// Imports a Minari dataset (HDF5 or Arrow backend) into the batch cache: prints
     /// the batch file's path and a one-line summary.
     Import {
-        /// The dataset directory (holding data/metadata.json and data/main_data.hdf5).
+        /// The dataset directory (holding data/metadata.json and the data beside it).
         path: PathBuf,
         /// The task to train and evaluate on (default: the dataset's env_spec
         /// id); its observation and action sizes must match the dataset's.
