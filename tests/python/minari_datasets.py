@@ -136,6 +136,9 @@ def corrupt(src, dst, defect):
     if defect == "no-metadata":
         os.remove(os.path.join(dst, "data", "metadata.json"))
         return
+    if defect == "arrow-no-episode":
+        shutil.rmtree(os.path.join(dst, "data", "1"))
+        return
     with h5py.File(data, "a") as f:
         ep = f["episode_1"]
         if defect == "obs-rows":

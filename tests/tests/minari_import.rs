@@ -1,6 +1,7 @@
 //! `batchrl batch import` of Minari datasets made by the real `minari`
 //! (0.5.4, pinned in tests/requirements.txt) with its `DataCollector`
-//! around `gymnasium.make("Hopper-v5")`: every array equals minari's own
+//! around `gymnasium.make("Hopper-v5")`, HDF5 and Arrow backends: every
+//! array equals minari's own
 //! loader's, terminations and truncations included; bad datasets are
 //! refused naming the file and key; and a spec trains on imported datasets
 //! end to end, skipping Monte Carlo true values where a dataset has no
@@ -70,7 +71,7 @@ fn check(datasets: &Path, id: &str, batch: &Path, dir: &Path) -> Value {
 }
 
 #[test]
-fn hdf5_datasets_import_with_every_array_equal_to_minaris() {
+fn datasets_of_both_backends_import_with_every_array_equal_to_minaris() {
     let dir = temp_dir("minari-import");
     let datasets = dir.join("datasets");
     let cache = dir.join("cache");
@@ -83,6 +84,7 @@ fn hdf5_datasets_import_with_every_array_equal_to_minaris() {
         "{summary}"
     );
     let c = check(&datasets, "hopper-qpos-v0", &batch, &dir);
+    let qpos_check = c.clone();
     assert_eq!(c["physics_state"], true, "{c}");
     // The script's episodes end both ways, and a termination is a terminal.
     assert!(c["terminations"].as_u64().unwrap() >= 2, "{c}");
@@ -104,6 +106,15 @@ fn hdf5_datasets_import_with_every_array_equal_to_minaris() {
         "{}",
         text(&info.stdout)
     );
+
+    // The Arrow backend: the same seeded episodes, so the same transitions
+    // and states, under another name (other bytes).
+    let arrow = make(&datasets, "hopper-arrow-v0", "arrow", "qpos");
+    let (arrow_batch, summary) = import(&arrow, &cache);
+    assert_ne!(arrow_batch, batch);
+    assert!(summary.contains("infos/qpos"), "{summary}");
+    let arrow_check = check(&datasets, "hopper-arrow-v0", &arrow_batch, &dir);
+    assert_eq!(arrow_check, qpos_check, "the same episodes");
 
     let plain = make(&datasets, "hopper-plain-v0", "hdf5", "none");
     let (plain_batch, summary) = import(&plain, &cache);
@@ -184,6 +195,28 @@ fn bad_datasets_are_refused_naming_the_file_and_key() {
         );
         assert!(!err.contains("panicked"), "{defect}: {err}");
     }
+    let arrow = make(&datasets, "hopper-arrow-bad-v0", "arrow", "qpos");
+    let bad = dir.join("arrow-no-episode");
+    minari(
+        &datasets,
+        &["corrupt", arg(&arrow), arg(&bad), "arrow-no-episode"],
+    );
+    let o = batchrl(&[
+        "batch",
+        "import",
+        arg(&bad),
+        "--env",
+        "Hopper-v1",
+        "--cache",
+        arg(&cache),
+    ]);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    let named = bad.join("data").join("1");
+    assert!(
+        err.contains(&format!("{}: 1: missing", named.display())),
+        "{err}"
+    );
     assert!(
         e2e::files_with_ext(&cache, "bin").is_empty(),
         "no batch is written from bad input"
