@@ -99,7 +99,9 @@ impl Step {
 pub struct Snapshot {
     /// Step index within the episode (0 right after a reset).
     pub t: usize,
-    /// The task's physics state, [`Env::state_size`] values.
+    /// The task's physics state, [`Env::state_size`] values (for the MuJoCo
+    /// tasks the integration state, then the derived values a task carries:
+    /// see [`crate::MujocoTask::CARRIED`]).
     pub state: Vec<f64>,
 }
 

@@ -1,6 +1,9 @@
 //! `mjenv`: the simulated tasks of the BCQ paper, exactly as Gym "v1" defined
 //! them, on MuJoCo 3.17.0 (Hopper-v1, Walker2d-v1, HalfCheetah-v1, Reacher-v1,
-//! InvertedPendulum-v1), plus Pendulum-v0 in pure Rust.
+//! InvertedPendulum-v1), plus Pendulum-v0 in pure Rust; and Gymnasium 1.4.0's
+//! v5 tasks, exactly as `gymnasium.make(ID)` runs them (Hopper-v5, Walker2d-v5,
+//! HalfCheetah-v5, Ant-v5, Reacher-v5, InvertedPendulum-v5), for datasets
+//! recorded on them.
 //!
 //! Every task implements [`Env`]: seeded resets, steps that tell a true
 //! terminal from a time-limit truncation, and exact snapshots of the
@@ -38,5 +41,8 @@ pub use model::{ModelError, ModelFile, load_file, model_file};
 pub use mujoco_env::MujocoEnv;
 pub use pendulum::Pendulum;
 pub use registry::{EnvError, TASK_NAMES, make, make_many, model_of};
-pub use tasks::{HalfCheetah, Hopper, InvertedPendulum, MujocoTask, Reacher, Walker2d};
+pub use tasks::{
+    AntV5, HalfCheetah, HalfCheetahV5, Hopper, HopperV5, InvertedPendulum, InvertedPendulumV5,
+    MujocoTask, Reacher, ReacherV5, Walker2d, Walker2dV5,
+};
 pub use vec_env::VecEnv;

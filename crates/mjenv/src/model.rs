@@ -46,6 +46,8 @@ const MODEL_FILES: &[ModelFile] = model_files![
     "half_cheetah.xml",
     "reacher.xml",
     "inverted_pendulum.xml",
+    "walker2d_v5.xml",
+    "ant.xml",
 ];
 
 /// The built-in model file called `file_name` (e.g. `hopper.xml`).

@@ -15,12 +15,13 @@ use crate::tasks::MujocoTask;
 /// The physics data of a task: shares its compiled model with every other instance.
 pub type Data = MjData<Arc<MjModel>>;
 
-/// What a snapshot stores: time, qpos, qvel, actuator activations and the
-/// solver's warm start (`qacc_warmstart`). The other components of MuJoCo's
-/// `mjSTATE_INTEGRATION` are constant in these tasks (no applied forces, mocap
-/// bodies, equality constraints, plugins or user data) or overwritten before the
-/// next step (`ctrl`), so this subset restores the simulation bit for bit; the
-/// tests check that against the full integration state.
+/// What a snapshot stores of the physics: time, qpos, qvel, actuator
+/// activations and the solver's warm start (`qacc_warmstart`). The other
+/// components of MuJoCo's `mjSTATE_INTEGRATION` are constant in these tasks (no
+/// applied forces, mocap bodies, equality constraints, plugins or user data) or
+/// overwritten before the next step (`ctrl`), so this subset restores the
+/// simulation bit for bit; the tests check that against the full integration
+/// state. The task's [`MujocoTask::CARRIED`] values follow it in a snapshot.
 pub(crate) const SNAPSHOT_SPEC: u32 = mjtState::mjSTATE_TIME as u32
     | mjtState::mjSTATE_QPOS as u32
     | mjtState::mjSTATE_QVEL as u32
@@ -35,8 +36,9 @@ const DIVERGENCE_WARNINGS: [mjtWarning; 3] = [
     mjtWarning::mjWARN_BADQACC,
 ];
 
-/// A Gym v1 MuJoCo task: `frame_skip` `mj_step` calls per env step with the
-/// action as `ctrl`, the task's reward, termination, observation and reset noise.
+/// A MuJoCo task: `frame_skip` `mj_step` calls per env step with the action as
+/// `ctrl` (then `mj_rnePostConstraint` where the task reads contact forces), the
+/// task's reward, termination, observation and reset noise.
 pub struct MujocoEnv<T: MujocoTask> {
     task: T,
     spec: EnvSpec,
@@ -184,6 +186,9 @@ impl<T: MujocoTask> Env for MujocoEnv<T> {
         for _ in 0..T::FRAME_SKIP {
             self.data.step();
         }
+        if T::CONTACT_FORCES {
+            self.data.rne_post_constraint();
+        }
         self.t += 1;
         let finite = self.data.qpos().iter().all(|x| x.is_finite())
             && self.data.qvel().iter().all(|x| x.is_finite());
@@ -224,12 +229,19 @@ impl<T: MujocoTask> Env for MujocoEnv<T> {
     }
 
     fn state_size(&self) -> usize {
-        self.model().state_size(SNAPSHOT_SPEC)
+        self.model().state_size(SNAPSHOT_SPEC) + T::CARRIED
     }
 
     fn write_state(&self, out: &mut [f64]) {
-        let n = self.data.read_state_into(SNAPSHOT_SPEC, out);
-        assert_eq!(n, out.len(), "{}: state buffer of wrong length", T::NAME);
+        assert_eq!(
+            out.len(),
+            self.state_size(),
+            "{}: state buffer of wrong length",
+            T::NAME
+        );
+        let (physics, carried) = out.split_at_mut(out.len() - T::CARRIED);
+        self.data.read_state_into(SNAPSHOT_SPEC, physics);
+        self.task.save_carried(&self.data, carried);
     }
 
     fn restore_state(&mut self, state: &[f64], t: usize) -> Result<(), EnvError> {
@@ -244,13 +256,15 @@ impl<T: MujocoTask> Env for MujocoEnv<T> {
         if state.iter().any(|x| !x.is_finite()) {
             return Err(EnvError::NonFiniteState { env: T::NAME });
         }
+        let (physics, carried) = state.split_at(state.len() - T::CARRIED);
         self.data
-            .set_state(state, SNAPSHOT_SPEC)
+            .set_state(physics, SNAPSHOT_SPEC)
             .map_err(|e| EnvError::Restore {
                 env: T::NAME,
                 message: e.to_string(),
             })?;
         self.data.forward();
+        self.task.restore_carried(&mut self.data, carried);
         self.t = t;
         self.observe();
         Ok(())

@@ -4,9 +4,13 @@ use crate::env::Env;
 use crate::model::ModelError;
 use crate::mujoco_env::MujocoEnv;
 use crate::pendulum::Pendulum;
-use crate::tasks::{HalfCheetah, Hopper, InvertedPendulum, Reacher, Walker2d};
+use crate::tasks::{
+    AntV5, HalfCheetah, HalfCheetahV5, Hopper, HopperV5, InvertedPendulum, InvertedPendulumV5,
+    Reacher, ReacherV5, Walker2d, Walker2dV5,
+};
 
-/// Every task the registry knows, in the paper's order.
+/// Every task the registry knows: the paper's Gym v1 tasks and Pendulum-v0 in
+/// the paper's order, then Gymnasium 1.4.0's v5 tasks.
 pub const TASK_NAMES: &[&str] = &[
     "Hopper-v1",
     "Walker2d-v1",
@@ -14,6 +18,12 @@ pub const TASK_NAMES: &[&str] = &[
     "Reacher-v1",
     "InvertedPendulum-v1",
     "Pendulum-v0",
+    "Hopper-v5",
+    "Walker2d-v5",
+    "HalfCheetah-v5",
+    "Ant-v5",
+    "Reacher-v5",
+    "InvertedPendulum-v5",
 ];
 
 /// Errors of creating or restoring an env.
@@ -76,6 +86,12 @@ pub fn model_of(name: &str) -> Result<Option<crate::ModelFile>, EnvError> {
         "HalfCheetah-v1" => Ok(Some(HalfCheetah::model_file())),
         "Reacher-v1" => Ok(Some(Reacher::model_file())),
         "InvertedPendulum-v1" => Ok(Some(InvertedPendulum::model_file())),
+        "Hopper-v5" => Ok(Some(HopperV5::model_file())),
+        "Walker2d-v5" => Ok(Some(Walker2dV5::model_file())),
+        "HalfCheetah-v5" => Ok(Some(HalfCheetahV5::model_file())),
+        "Ant-v5" => Ok(Some(AntV5::model_file())),
+        "Reacher-v5" => Ok(Some(ReacherV5::model_file())),
+        "InvertedPendulum-v5" => Ok(Some(InvertedPendulumV5::model_file())),
         "Pendulum-v0" => Ok(None),
         _ => Err(EnvError::Unknown {
             name: name.to_string(),
@@ -100,6 +116,12 @@ pub fn make_many(name: &str, n: usize) -> Result<Vec<Box<dyn Env>>, EnvError> {
         "HalfCheetah-v1" => shared::<HalfCheetah>(n),
         "Reacher-v1" => shared::<Reacher>(n),
         "InvertedPendulum-v1" => shared::<InvertedPendulum>(n),
+        "Hopper-v5" => shared::<HopperV5>(n),
+        "Walker2d-v5" => shared::<Walker2dV5>(n),
+        "HalfCheetah-v5" => shared::<HalfCheetahV5>(n),
+        "Ant-v5" => shared::<AntV5>(n),
+        "Reacher-v5" => shared::<ReacherV5>(n),
+        "InvertedPendulum-v5" => shared::<InvertedPendulumV5>(n),
         "Pendulum-v0" => Ok((0..n)
             .map(|_| Box::new(Pendulum::new()) as Box<dyn Env>)
             .collect()),

@@ -2,9 +2,10 @@
 //! state: rewards, terminals, observation layout, reset noise, time limits.
 
 use mjenv::{
-    Env, Fault, HalfCheetah, Hopper, InvertedPendulum, MujocoEnv, MujocoTask, Pendulum, Reacher,
-    TASK_NAMES, Walker2d, make,
+    AntV5, Env, Fault, HalfCheetah, Hopper, HopperV5, InvertedPendulum, InvertedPendulumV5,
+    MujocoEnv, MujocoTask, Pendulum, Reacher, ReacherV5, TASK_NAMES, Walker2d, Walker2dV5, make,
 };
+use mujoco_rs::prelude::MjtObjBase;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -363,6 +364,8 @@ fn truncation_at_max_steps_is_not_a_terminal() {
         ("HalfCheetah-v1", 1000),
         ("Reacher-v1", 50),
         ("Pendulum-v0", 200),
+        ("HalfCheetah-v5", 1000),
+        ("Reacher-v5", 50),
     ] {
         let mut env = make(name).unwrap();
         assert_eq!(env.max_steps(), max_steps);
@@ -422,6 +425,13 @@ fn specs_match_the_paper_table() {
         ("Reacher-v1", 11, 2, 0.02, 2, 50, 1.0),
         ("InvertedPendulum-v1", 4, 1, 0.04, 2, 1000, 3.0),
         ("Pendulum-v0", 3, 1, 0.05, 1, 200, 2.0),
+        // Gymnasium 1.4.0's v5 defaults (SPEC.md §3c).
+        ("Hopper-v5", 11, 3, 0.008, 4, 1000, 1.0),
+        ("Walker2d-v5", 17, 6, 0.008, 4, 1000, 1.0),
+        ("HalfCheetah-v5", 17, 6, 0.05, 5, 1000, 1.0),
+        ("Ant-v5", 105, 8, 0.05, 5, 1000, 1.0),
+        ("Reacher-v5", 10, 2, 0.02, 2, 50, 1.0),
+        ("InvertedPendulum-v5", 4, 1, 0.04, 2, 1000, 3.0),
     ];
     for (name, obs, act, dt, skip, max_steps, max_action) in expect {
         let env = make(name).unwrap();
@@ -436,4 +446,371 @@ fn specs_match_the_paper_table() {
         assert_eq!(env.observation().len(), obs);
     }
     assert!(make("Hopper-v2").is_err_and(|e| e.to_string().contains("unknown env 'Hopper-v2'")));
+    assert!(make("Ant-v1").is_err(), "there is no Ant-v1");
+}
+
+// Gymnasium v5 tasks (SPEC.md §3c). Their bits are pinned against Gymnasium's
+// own `env.step` by `gym_v5_reference.rs`; here their rules are checked by hand.
+
+#[test]
+fn hopper_v5_healthy_reward_only_while_healthy() {
+    let dt = 0.002 * 4.0;
+    let (mut terminals, mut healthy_steps) = (0, 0);
+    each_step::<HopperV5>(3000, |before, qpos, qvel, obs, a, step| {
+        let state: Vec<f64> = qpos.iter().chain(qvel).copied().collect();
+        let healthy =
+            state[2..].iter().all(|s| s.abs() < 100.0) && qpos[1] > 0.7 && qpos[2].abs() < 0.2;
+        let bonus = if healthy { 1.0 } else { 0.0 };
+        let expected = (qpos[0] - before[0]) / dt + bonus - 1e-3 * sq(a);
+        assert!(
+            (step.reward - expected).abs() < 1e-12,
+            "{} vs {expected}",
+            step.reward
+        );
+        assert_eq!(step.terminal, !healthy);
+        terminals += usize::from(step.terminal);
+        healthy_steps += usize::from(healthy);
+        assert_eq!(obs, walker_obs(qpos, qvel).as_slice());
+    });
+    assert!(terminals > 10 && healthy_steps > 1000);
+}
+
+#[test]
+fn hopper_v5_terminal_rules_one_by_one() {
+    let mut env = MujocoEnv::<HopperV5>::new().unwrap();
+    let qpos0 = env.model().qpos0().to_vec();
+    let mut case = |qpos: &[f64], qvel: &[f64]| {
+        env.set_state(qpos, qvel);
+        let x = env.qpos()[0];
+        let step = env.step(&[0.0; 3]);
+        // Zero action: the reward is Δx/dt plus the bonus, if any.
+        let bonus = step.reward - (env.qpos()[0] - x) / 0.008;
+        assert!(bonus.abs() < 1e-9 || (bonus - 1.0).abs() < 1e-9, "{bonus}");
+        assert_eq!(
+            step.terminal,
+            bonus < 0.5,
+            "no bonus exactly when unhealthy"
+        );
+        step.terminal
+    };
+    let still = [0.0; 6];
+    assert!(!case(&qpos0, &still), "the standing pose is healthy");
+    let mut low = qpos0.clone();
+    low[1] = 0.6;
+    assert!(case(&low, &still), "z below 0.7");
+    for angle in [0.25, -0.25] {
+        let mut tilted = qpos0.clone();
+        tilted[2] = angle;
+        assert!(case(&tilted, &still), "|angle| above 0.2");
+    }
+    let mut fast = still;
+    fast[4] = 150.0;
+    assert!(case(&qpos0, &fast), "|state[2:]| above 100");
+    let mut far = qpos0.clone();
+    far[0] = 500.0;
+    assert!(!case(&far, &still), "x is not bounded");
+}
+
+#[test]
+fn walker2d_v5_runs_on_the_v5_model_and_rewards_health_only_while_healthy() {
+    let env = MujocoEnv::<Walker2dV5>::new().unwrap();
+    let model = env.model();
+    for foot in ["foot_geom", "foot_left_geom"] {
+        let id = model.name_to_id(MjtObjBase::mjOBJ_GEOM, foot).unwrap();
+        assert_eq!(model.geom_friction()[id][0], 1.9, "walker2d_v5.xml: {foot}");
+    }
+    let v1 = MujocoEnv::<Walker2d>::new().unwrap();
+    let id = v1
+        .model()
+        .name_to_id(MjtObjBase::mjOBJ_GEOM, "foot_geom")
+        .unwrap();
+    assert_eq!(
+        v1.model().geom_friction()[id][0],
+        0.9,
+        "v1 keeps walker2d.xml"
+    );
+
+    let dt = 0.002 * 4.0;
+    let mut terminals = 0;
+    each_step::<Walker2dV5>(3000, |before, qpos, qvel, obs, a, step| {
+        let (z, angle) = (qpos[1], qpos[2]);
+        let healthy = z > 0.8 && z < 2.0 && angle > -1.0 && angle < 1.0;
+        let bonus = if healthy { 1.0 } else { 0.0 };
+        let expected = (qpos[0] - before[0]) / dt + bonus - 1e-3 * sq(a);
+        assert!((step.reward - expected).abs() < 1e-12);
+        assert_eq!(step.terminal, !healthy);
+        terminals += usize::from(step.terminal);
+        assert_eq!(obs, walker_obs(qpos, qvel).as_slice());
+    });
+    assert!(terminals > 5);
+}
+
+#[test]
+fn half_cheetah_v5_is_half_cheetah_v1_under_its_new_name() {
+    // Same model, frame skip, reward, observation, reset noise and time limit:
+    // from the same seed the two give the same bits.
+    for seed in [1, 2] {
+        let v1 = trajectory("HalfCheetah-v1", seed, 1200);
+        assert_eq!(trajectory("HalfCheetah-v5", seed, 1200), v1);
+    }
+}
+
+#[test]
+fn ant_v5_reward_terminal_and_observation_with_contact_forces() {
+    let mut env = MujocoEnv::<AntV5>::new().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let dt = 0.01 * 5.0;
+    let obs = env.reset(Some(3));
+    assert!(
+        obs[27..].iter().all(|f| *f == 0.0),
+        "no contact forces after a reset (mj_forward does not compute them)"
+    );
+    let (mut touching, mut clipped, mut terminals) = (0, 0, 0);
+    for _ in 0..2000 {
+        let action = random_action(&env, &mut rng);
+        let x_before = env.data().xpos()[1][0];
+        let step = env.step(&action);
+        assert_eq!(step.fault, None);
+        let (qpos, qvel, data) = (env.qpos(), env.qvel(), env.data());
+        let forces: Vec<f64> = data
+            .cfrc_ext()
+            .as_flattened()
+            .iter()
+            .map(|f| f.clamp(-1.0, 1.0))
+            .collect();
+        assert!(forces[..6].iter().all(|f| *f == 0.0), "the world's row");
+        let healthy =
+            qpos.iter().chain(qvel).all(|s| s.is_finite()) && (0.2..=1.0).contains(&qpos[2]);
+        let bonus = if healthy { 1.0 } else { 0.0 };
+        let expected =
+            (data.xpos()[1][0] - x_before) / dt + bonus - 0.5 * sq(&action) - 5e-4 * sq(&forces);
+        assert!(
+            (step.reward - expected).abs() < 1e-12,
+            "{} vs {expected}",
+            step.reward
+        );
+        assert_eq!(step.terminal, !healthy);
+        let o: Vec<f64> = qpos[2..]
+            .iter()
+            .chain(qvel)
+            .chain(&forces[6..])
+            .copied()
+            .collect();
+        assert_eq!(env.observation(), o.as_slice());
+        touching += usize::from(forces.iter().any(|f| *f != 0.0));
+        clipped += forces.iter().filter(|f| f.abs() == 1.0).count();
+        terminals += usize::from(step.terminal);
+        if step.done() {
+            env.reset(None);
+        }
+    }
+    assert!(touching > 300, "the feet touch the floor: {touching}");
+    assert!(
+        clipped > 1000,
+        "contact forces reach the clip range: {clipped}"
+    );
+    assert!(
+        terminals > 0,
+        "random actions make the ant jump or flip now and then"
+    );
+}
+
+#[test]
+fn ant_v5_leaving_the_health_band_ends_the_episode() {
+    let mut env = MujocoEnv::<AntV5>::new().unwrap();
+    let qpos0 = env.model().qpos0().to_vec();
+    let mut case = |z: f64| {
+        let mut q = qpos0.clone();
+        q[2] = z;
+        env.set_state(&q, &[0.0; 14]);
+        let step = env.step(&[0.0; 8]);
+        (step.terminal, env.qpos()[2])
+    };
+    let (terminal, z) = case(0.9);
+    assert!(!terminal && z < 1.0, "z {z} within [0.2, 1]");
+    let (terminal, z) = case(1.5);
+    assert!(terminal && z > 1.0, "z {z} above 1");
+}
+
+#[test]
+fn reacher_v5_reward_after_the_step_and_observation() {
+    // Gymnasium reads the body positions as `mj_step` left them (RK4's last
+    // stage: near the new state, not the old one) after the physics steps.
+    let mut env = MujocoEnv::<ReacherV5>::new().unwrap();
+    let model = env.model();
+    let body = |name| model.name_to_id(MjtObjBase::mjOBJ_BODY, name).unwrap();
+    let (fingertip, target) = (body("fingertip"), body("target"));
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    env.reset(Some(3));
+    let (mut nearer_after, mut steps) = (0, 0);
+    while steps < 1000 {
+        let mut action = random_action(&env, &mut rng);
+        if steps % 5 == 0 {
+            action.iter_mut().for_each(|a| *a *= 1.5);
+        }
+        let before = env.qpos().to_vec();
+        let step = env.step(&action);
+        let (qpos, qvel, xpos) = (env.qpos(), env.qvel(), env.data().xpos());
+        let d: Vec<f64> = (0..3)
+            .map(|k| xpos[fingertip][k] - xpos[target][k])
+            .collect();
+        let distance = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        assert!((step.reward - (-distance - sq(&action))).abs() < 1e-12);
+        assert!(!step.terminal);
+        let o = [
+            qpos[0].cos(),
+            qpos[1].cos(),
+            qpos[0].sin(),
+            qpos[1].sin(),
+            qpos[2],
+            qpos[3],
+            qvel[0],
+            qvel[1],
+            d[0],
+            d[1],
+        ];
+        assert_eq!(env.observation(), o.as_slice());
+        let by_hand = |q: &[f64]| {
+            fingertip_minus_target(q)
+                .iter()
+                .zip(&d)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        // Up to ~1e-3 off the new state's at the arm's top speeds (30 rad/s).
+        assert!(by_hand(qpos) < 5e-3, "{} at qvel {qvel:?}", by_hand(qpos));
+        nearer_after += usize::from(by_hand(qpos) < by_hand(&before));
+        steps += 1;
+        if step.done() {
+            env.reset(None);
+        }
+    }
+    assert!(nearer_after > 950, "{nearer_after}");
+}
+
+#[test]
+fn inverted_pendulum_v5_terminating_step_is_rewarded_zero() {
+    let mut terminals = 0;
+    each_step::<InvertedPendulumV5>(2000, |_, qpos, qvel, obs, _, step| {
+        assert_eq!(step.terminal, qpos[1].abs() > 0.2);
+        assert_eq!(step.reward, if step.terminal { 0.0 } else { 1.0 });
+        terminals += usize::from(step.terminal);
+        let o: Vec<f64> = qpos.iter().chain(qvel).copied().collect();
+        assert_eq!(obs, o.as_slice());
+    });
+    assert!(terminals > 10);
+}
+
+/// Gymnasium's reset noise, one distribution per part of the state.
+#[derive(Clone, Copy, Debug)]
+enum Noise {
+    /// `np_random.uniform(-s, s)`.
+    Uniform(f64),
+    /// `s * np_random.standard_normal()`.
+    Normal(f64),
+}
+
+/// Checks that `samples` come from `noise`: the bounds, the variance (s²/3 or
+/// s²) and the kurtosis (1.8 for a uniform, 3 for a normal) tell the scale and
+/// the kind of distribution apart.
+fn assert_distribution(what: &str, samples: &[f64], noise: Noise) {
+    let n = samples.len() as f64;
+    let mean = samples.iter().sum::<f64>() / n;
+    let var = samples.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    let kurtosis = samples.iter().map(|x| (x - mean).powi(4)).sum::<f64>() / n / (var * var);
+    let max = samples.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+    let (scale, expected_var) = match noise {
+        Noise::Uniform(s) => (s, s * s / 3.0),
+        Noise::Normal(s) => (s, s * s),
+    };
+    assert!(
+        (var / expected_var - 1.0).abs() < 0.06,
+        "{what}: variance {var:e} for {noise:?}"
+    );
+    assert!(mean.abs() < 0.05 * scale, "{what}: mean {mean:e}");
+    match noise {
+        Noise::Uniform(s) => {
+            assert!(max <= s && max > 0.99 * s, "{what}: max |noise| {max:e}");
+            assert!(
+                (kurtosis - 1.8).abs() < 0.1,
+                "{what}: kurtosis {kurtosis} (a uniform has 1.8)"
+            );
+        }
+        Noise::Normal(s) => {
+            assert!(max > 3.0 * s, "{what}: max |noise| {max:e}");
+            assert!(
+                (kurtosis - 3.0).abs() < 0.25,
+                "{what}: kurtosis {kurtosis} (a normal has 3)"
+            );
+        }
+    }
+}
+
+/// The reset noise of `name` over `resets` seeds: per reset, qpos − qpos0 and qvel.
+fn reset_noise(name: &str, resets: u64) -> Vec<(Vec<f64>, Vec<f64>)> {
+    let mut env = make(name).unwrap();
+    let qpos0 = make(name).unwrap().qpos().to_vec();
+    (0..resets)
+        .map(|seed| {
+            env.reset(Some(seed));
+            let dq = env.qpos().iter().zip(&qpos0).map(|(q, q0)| q - q0);
+            (dq.collect(), env.qvel().to_vec())
+        })
+        .collect()
+}
+
+/// Gymnasium's RNG is NumPy's (PCG64 under `np_random`), ours ChaCha8: the
+/// draws differ, so the fixtures start from Gymnasium's reset states. What
+/// must match, and is checked here, is each v5 task's `reset_model`: which
+/// coordinates get noise, its distribution (uniform or normal) and its scale.
+#[test]
+fn v5_reset_noise_has_gymnasiums_distributions_and_scales() {
+    let cases = [
+        // hopper_v5.py, walker2d_v5.py: reset_noise_scale 5e-3, uniform on both.
+        ("Hopper-v5", Noise::Uniform(5e-3), Noise::Uniform(5e-3)),
+        ("Walker2d-v5", Noise::Uniform(5e-3), Noise::Uniform(5e-3)),
+        // half_cheetah_v5.py, ant_v5.py: 0.1, uniform qpos, standard-normal qvel.
+        ("HalfCheetah-v5", Noise::Uniform(0.1), Noise::Normal(0.1)),
+        ("Ant-v5", Noise::Uniform(0.1), Noise::Normal(0.1)),
+        // inverted_pendulum_v5.py: 0.01, uniform on both.
+        (
+            "InvertedPendulum-v5",
+            Noise::Uniform(0.01),
+            Noise::Uniform(0.01),
+        ),
+    ];
+    for (name, qpos_noise, qvel_noise) in cases {
+        let draws = reset_noise(name, 5000);
+        let dq: Vec<f64> = draws.iter().flat_map(|(q, _)| q.clone()).collect();
+        let dv: Vec<f64> = draws.iter().flat_map(|(_, v)| v.clone()).collect();
+        assert_distribution(&format!("{name} qpos"), &dq, qpos_noise);
+        assert_distribution(&format!("{name} qvel"), &dv, qvel_noise);
+        // Every coordinate gets noise (Ant's quaternion too).
+        for i in 0..draws[0].0.len() {
+            assert!(draws.iter().any(|(q, _)| q[i] != 0.0), "{name} qpos[{i}]");
+        }
+    }
+
+    // reacher_v5.py: arm angles U(±0.1); the goal drawn from U(±0.2)² until
+    // inside the disc of radius 0.2 (v1 kept the square); arm velocities
+    // U(±0.005); the target at rest.
+    let draws = reset_noise("Reacher-v5", 5000);
+    let arm: Vec<f64> = draws.iter().flat_map(|(q, _)| q[..2].to_vec()).collect();
+    assert_distribution("Reacher-v5 arm qpos", &arm, Noise::Uniform(0.1));
+    let arm_v: Vec<f64> = draws.iter().flat_map(|(_, v)| v[..2].to_vec()).collect();
+    assert_distribution("Reacher-v5 arm qvel", &arm_v, Noise::Uniform(0.005));
+    // The goal is the target's qpos itself (its qpos0 is the joints' `ref`).
+    let qpos0 = make("Reacher-v5").unwrap().qpos().to_vec();
+    let radii: Vec<f64> = draws
+        .iter()
+        .map(|(dq, v)| {
+            assert_eq!((v[2], v[3]), (0.0, 0.0), "the target does not move");
+            (dq[2] + qpos0[2]).hypot(dq[3] + qpos0[3])
+        })
+        .collect();
+    assert!(radii.iter().all(|r| *r < 0.2), "goals inside the disc");
+    assert!(radii.iter().any(|r| *r > 0.198), "goals reach the rim");
+    // Uniform over the disc: a quarter of the goals within half the radius.
+    let inner = radii.iter().filter(|r| **r < 0.1).count() as f64 / radii.len() as f64;
+    assert!((inner - 0.25).abs() < 0.03, "{inner}");
 }
