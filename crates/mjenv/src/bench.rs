@@ -103,7 +103,8 @@ fn measure(name: &str, steps: usize, seed: u64) -> Result<EnvBench, EnvError> {
 
 /// Replays the episodes with nothing but the MuJoCo calls an env makes:
 /// `mj_resetData`, `mj_setState` and `mj_forward` at each start (a reset), then
-/// `frame_skip` × (`ctrl` ← action, `mj_step`) per env step.
+/// `frame_skip` × (`ctrl` ← action, `mj_step`) per env step. (Ant-v5's
+/// `mj_rnePostConstraint` after the steps counts as its env's overhead.)
 fn raw_replay(
     file: crate::ModelFile,
     spec: &crate::EnvSpec,
@@ -111,13 +112,15 @@ fn raw_replay(
     starts: &[(usize, Vec<f64>)],
 ) -> Result<f64, EnvError> {
     let mut data = mujoco_rs::prelude::MjData::new(file.load()?);
+    // A snapshot's physics state, without the values a task carries after it.
+    let physics = data.model().state_size(crate::mujoco_env::SNAPSHOT_SPEC);
     let n = actions.len() / spec.act_dim;
     let started = Instant::now();
     let mut next = 0;
     for i in 0..n {
         if next < starts.len() && starts[next].0 == i {
             data.reset();
-            data.set_state(&starts[next].1, crate::mujoco_env::SNAPSHOT_SPEC)
+            data.set_state(&starts[next].1[..physics], crate::mujoco_env::SNAPSHOT_SPEC)
                 .expect("a state of this model");
             data.forward();
             next += 1;
@@ -129,4 +132,20 @@ fn raw_replay(
         }
     }
     Ok(n as f64 / started.elapsed().as_secs_f64())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn every_task_benches_with_both_rates() {
+        for name in crate::TASK_NAMES {
+            let b = super::run(name, 60, 0, 1).unwrap();
+            assert!(b.env_steps_per_s > 0.0, "{name}");
+            assert_eq!(
+                b.raw_steps_per_s.is_some(),
+                *name != "Pendulum-v0",
+                "{name}"
+            );
+        }
+    }
 }
