@@ -10,6 +10,12 @@ const TASKS: &[(&str, usize, usize, usize, usize)] = &[
     ("Reacher-v1", 4, 4, 11, 2),
     ("InvertedPendulum-v1", 2, 2, 4, 1),
     ("Pendulum-v0", 1, 1, 3, 1),
+    ("Hopper-v5", 6, 6, 11, 3),
+    ("Walker2d-v5", 9, 9, 17, 6),
+    ("HalfCheetah-v5", 9, 9, 17, 6),
+    ("Ant-v5", 15, 14, 105, 8),
+    ("Reacher-v5", 4, 4, 10, 2),
+    ("InvertedPendulum-v5", 2, 2, 4, 1),
 ];
 
 #[test]
@@ -67,7 +73,7 @@ fn rollout_writes_the_documented_columns_for_every_task() {
         }
         let last = rows.last().unwrap();
         match name {
-            "Reacher-v1" => assert_eq!(
+            "Reacher-v1" | "Reacher-v5" => assert_eq!(
                 (rows.len(), last[last.len() - 1]),
                 (50, 1.0),
                 "Reacher truncates at 50"
@@ -77,8 +83,19 @@ fn rollout_writes_the_documented_columns_for_every_task() {
                 (200, 1.0),
                 "Pendulum truncates at 200"
             ),
-            "HalfCheetah-v1" => assert_eq!((rows.len(), last[last.len() - 1]), (1000, 1.0)),
-            "Hopper-v1" | "Walker2d-v1" | "InvertedPendulum-v1" => {
+            "HalfCheetah-v1" | "HalfCheetah-v5" => {
+                assert_eq!((rows.len(), last[last.len() - 1]), (1000, 1.0))
+            }
+            // Random actions rarely flip or launch the ant: the time limit or a fall.
+            "Ant-v5" => assert!(
+                rows.len() == 1000 && last[last.len() - 1] == 1.0 || last[last.len() - 2] == 1.0
+            ),
+            "Hopper-v1"
+            | "Walker2d-v1"
+            | "InvertedPendulum-v1"
+            | "Hopper-v5"
+            | "Walker2d-v5"
+            | "InvertedPendulum-v5" => {
                 assert!(
                     rows.len() < 1000 && last[last.len() - 2] == 1.0,
                     "{name}: a random policy falls"
@@ -154,6 +171,17 @@ fn list_and_info_describe_the_tasks() {
     ] {
         assert!(info.contains(needle), "missing {needle:?} in\n{info}");
     }
+    let o = batchrl(&["env", "info", "Ant-v5"]);
+    assert!(o.status.success());
+    let info = String::from_utf8(o.stdout).unwrap();
+    for needle in [
+        "obs_dim     105",
+        "act_dim     8",
+        "dt          0.05",
+        "models/ant.xml",
+    ] {
+        assert!(info.contains(needle), "missing {needle:?} in\n{info}");
+    }
 }
 
 #[test]
@@ -200,7 +228,7 @@ fn bench_env_prints_both_rates() {
         "--steps",
         "300",
         "--envs",
-        "Hopper-v1,Pendulum-v0",
+        "Hopper-v1,Ant-v5,Pendulum-v0",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8(o.stdout).unwrap();
@@ -209,4 +237,7 @@ fn bench_env_prints_both_rates() {
     assert_eq!(cols.len(), 6, "{hopper}");
     assert!(cols[3].parse::<f64>().unwrap() > 0.0 && cols[4].parse::<f64>().unwrap() > 0.0);
     assert!(table.lines().any(|l| l.starts_with("Pendulum-v0")));
+    // A task that carries derived values in its snapshots replays raw too.
+    let ant = table.lines().find(|l| l.starts_with("Ant-v5")).unwrap();
+    assert_eq!(ant.split_whitespace().count(), 6, "{ant}");
 }

@@ -564,3 +564,28 @@ fn a_listing_piped_into_head_ends_quietly() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_spec_on_gymnasium_v5_tasks_runs_end_to_end() {
+    let dir = temp_dir("v5-sweep");
+    let (out, cache) = (dir.join("out"), dir.join("cache"));
+    let spec = spec_path("v5.toml");
+    let o = batchrl(&smoke_args("run", &spec, &out, &cache, &[]));
+    assert_ok(&o, "run v5.toml");
+    // Per env a batch and a BCQ run.
+    assert_eq!(cells_ran(&text(&o.stderr)), 4);
+    for env in ["Hopper-v5", "Ant-v5"] {
+        let log = out.join(format!("runs/{env}/random/BCQ/seed0.mcap"));
+        let r = finished_log(&log);
+        let iterations: Vec<u64> = r.eval_return.iter().map(|m| m.iteration).collect();
+        assert_eq!(iterations, [0, 100, 200], "{env}");
+        assert!(r.eval_return.iter().all(|m| m.returns.len() == 2));
+        // Monte Carlo true values restart from the batch's stored states.
+        assert_eq!(r.true_value.len(), 3, "{env}");
+        assert!(r.true_value.iter().all(|m| m.n == 4), "{env}");
+        assert_eq!(r.batch_info.len(), 1);
+        assert_eq!(r.batch_info[0].transitions, 300);
+    }
+    assert!(out.join("summary.md").is_file());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
