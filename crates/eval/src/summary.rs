@@ -326,12 +326,42 @@ pub fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
 
 /// Mean over seeds at each iteration any seed reached: (iteration, mean,
 /// std, seeds). Non-finite values are left out.
+///
+/// Concurrent runs end where their behavioural schedule ends, a few
+/// iterations apart from seed to seed and off the evaluation cadence
+/// (149 740, 149 815, …). A seed's last point is therefore counted at the
+/// next multiple of the cadence (the greatest common divisor of every
+/// other iteration logged), where the other seeds' last points fall too,
+/// so that the curve ends with one mean over the seeds rather than a
+/// column of single seeds. Seeds that all end at one iteration are left
+/// as they are.
 pub fn curve_over_seeds<'a>(
     seeds: impl IntoIterator<Item = &'a [(u64, f64)]>,
 ) -> Vec<(u64, f64, f64, usize)> {
+    let seeds: Vec<&[(u64, f64)]> = seeds.into_iter().collect();
+    let gcd = |mut a: u64, mut b: u64| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    let ends: BTreeSet<u64> = seeds.iter().filter_map(|s| s.last().map(|p| p.0)).collect();
+    let cadence = if ends.len() > 1 {
+        seeds
+            .iter()
+            .flat_map(|s| s.iter().rev().skip(1).map(|&(i, _)| i))
+            .fold(0, gcd)
+    } else {
+        0
+    };
     let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     for seed in seeds {
-        for &(i, y) in seed {
+        for (k, &(i, y)) in seed.iter().enumerate() {
+            let i = if k + 1 == seed.len() && cadence > 0 {
+                i.div_ceil(cadence) * cadence
+            } else {
+                i
+            };
             if y.is_finite() {
                 at.entry(i).or_default().push(y);
             }
@@ -449,6 +479,31 @@ impl AgentRuns {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn seeds_ending_apart_end_the_curve_together() {
+        use super::curve_over_seeds;
+        // Concurrent runs: evaluations every 5000, each seed's last at its
+        // schedule's end. The last points meet at 15 000.
+        let a = [(0, 1.0), (5000, 2.0), (10_000, 3.0), (14_740, 4.0)];
+        let b = [(0, 3.0), (5000, 4.0), (10_000, 5.0), (14_815, 6.0)];
+        let curve = curve_over_seeds([&a[..], &b[..]]);
+        let points: Vec<(u64, f64, usize)> = curve.iter().map(|&(i, m, _, n)| (i, m, n)).collect();
+        assert_eq!(
+            points,
+            [
+                (0, 2.0, 2),
+                (5000, 3.0, 2),
+                (10_000, 4.0, 2),
+                (15_000, 5.0, 2)
+            ]
+        );
+        // Seeds that end together keep their last iteration, on the cadence or not.
+        let c = [(0, 1.0), (300, 2.0), (600, 3.0), (700, 4.0)];
+        let d = [(0, 1.0), (300, 2.0), (600, 3.0), (700, 6.0)];
+        let curve = curve_over_seeds([&c[..], &d[..]]);
+        assert_eq!(curve.last().map(|p| (p.0, p.1)), Some((700, 5.0)));
+    }
+
     use super::*;
     use crate::mcap_log::{BatchInfo, BehavioralReturn, EvalReturn};
 
