@@ -45,7 +45,7 @@ toy: build
 
 figures: fig1 fig2 fig4 fig5 fig6 toy
 
-## reference: REPRODUCTION.md's runs (toy, fig2, fig5, fig4, fig6 at SCALE), copied to results/reference/
+## reference: REPRODUCTION.md's runs (toy, fig2, fig5, fig4, fig6 at SCALE; SPECS=fig1 SCALE=medium for claim 2b), copied to results/reference/
 reference: build
 	SCALE=$(SCALE) JOBS=$(JOBS) scripts/reference.sh
 
