@@ -27,7 +27,7 @@ use crate::agent::{
     load_rng, repeat_rows, require, rngs, save_header, save_rng, stack_rows,
 };
 use crate::bcq::common_checks;
-use crate::nets::{ParamVector, Trained, check_hidden, check_lr, mlp};
+use crate::nets::{ParamVector, Trained, check_hidden, check_lr, mlp, twin_min};
 
 const NAME: &str = "CQL";
 
@@ -567,13 +567,8 @@ impl Agent for Cql {
 
     /// min(Q₁, Q₂)(s, a): the Q the policy is improved against.
     fn value(&mut self, state: &Matrix<f32>, action: &Matrix<f32>) -> Option<&Matrix<f32>> {
-        let q1 = self.critic1.net.forward(&[state, action]);
-        self.q1.copy_from(q1);
-        let q2 = self.critic2.net.forward(&[state, action]);
-        for (m, &b) in self.q1.as_mut_slice().iter_mut().zip(q2.as_slice()) {
-            *m = m.min(b);
-        }
-        Some(&self.q1)
+        let (c1, c2) = (&mut self.critic1.net, &mut self.critic2.net);
+        Some(twin_min(c1, c2, state, action, &mut self.q1))
     }
 
     fn flops_per_iteration(&self) -> f64 {
@@ -635,9 +630,7 @@ impl Agent for Cql {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::Transitions;
-    use crate::testutil::{self, DIMS};
-    use nn::Parameters;
+    use crate::testutil::{self, DIMS, params};
 
     #[test]
     fn the_penalty_and_its_gradient_against_hand_values_and_finite_differences() {
@@ -679,12 +672,6 @@ mod tests {
         assert!(p0.is_finite() && cold.is_finite());
     }
 
-    fn params(net: &nn::Mlp<f32>) -> Vec<Vec<f32>> {
-        (0..net.num_tensors())
-            .map(|i| net.tensor(i).to_vec())
-            .collect()
-    }
-
     #[test]
     fn with_alpha_zero_the_critic_step_is_exactly_sacs() {
         // α = 0: the sampled rows get zero gradients, and the step is the
@@ -708,20 +695,9 @@ mod tests {
         assert_eq!(params(&critic.net), params(&agent.critic1.net));
     }
 
-    /// One state, terminal after one step, half the actions −0.5 with
-    /// reward 0 and half 0.5 with reward 1.
+    /// [`testutil::two_armed`], `n` iterations.
     fn two_armed(cql_alpha: f64, n: usize) -> Cql {
-        let dims = Dims {
-            state_dim: 2,
-            action_dim: 1,
-            max_action: 1.0,
-        };
-        let mut data = Transitions::new(2, 1);
-        let s = [0.3, -0.2];
-        for i in 0..100 {
-            let (a, r) = if i % 2 == 0 { (-0.5, 0.0) } else { (0.5, 1.0) };
-            data.push(&s, &[a], r, &s, false);
-        }
+        let (dims, data) = testutil::two_armed();
         let config = CqlConfig {
             cql_alpha,
             hidden: vec![64, 64],

@@ -19,7 +19,7 @@ use crate::agent::{
     load_rng, require, rngs, save_header, save_rng,
 };
 use crate::bcq::common_checks;
-use crate::nets::{ParamVector, Trained, check_hidden, check_lr, mlp};
+use crate::nets::{ParamVector, Trained, check_hidden, check_lr, mlp, twin_min};
 
 const NAME: &str = "IQL";
 
@@ -380,13 +380,8 @@ impl Agent for Iql {
 
     /// min(Q₁, Q₂)(s, a): the Q the policy is extracted with (not V).
     fn value(&mut self, state: &Matrix<f32>, action: &Matrix<f32>) -> Option<&Matrix<f32>> {
-        let q1 = self.critic1.net.forward(&[state, action]);
-        self.q1.copy_from(q1);
-        let q2 = self.critic2.net.forward(&[state, action]);
-        for (m, &b) in self.q1.as_mut_slice().iter_mut().zip(q2.as_slice()) {
-            *m = m.min(b);
-        }
-        Some(&self.q1)
+        let (c1, c2) = (&mut self.critic1.net, &mut self.critic2.net);
+        Some(twin_min(c1, c2, state, action, &mut self.q1))
     }
 
     fn flops_per_iteration(&self) -> f64 {
@@ -439,7 +434,6 @@ impl Agent for Iql {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::Transitions;
     use crate::testutil::{self, DIMS};
 
     #[test]
@@ -494,20 +488,9 @@ mod tests {
         }
     }
 
-    /// One state, terminal after one step, half the actions −0.5 with
-    /// reward 0 and half 0.5 with reward 1; `n` iterations.
+    /// [`testutil::two_armed`], `n` iterations.
     fn two_armed(policy: IqlPolicy, n: usize) -> Iql {
-        let dims = Dims {
-            state_dim: 2,
-            action_dim: 1,
-            max_action: 1.0,
-        };
-        let mut data = Transitions::new(2, 1);
-        let s = [0.3, -0.2];
-        for i in 0..100 {
-            let (a, r) = if i % 2 == 0 { (-0.5, 0.0) } else { (0.5, 1.0) };
-            data.push(&s, &[a], r, &s, false);
-        }
+        let (dims, data) = testutil::two_armed();
         let config = IqlConfig {
             policy,
             hidden: vec![64, 64],

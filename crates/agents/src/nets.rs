@@ -224,3 +224,20 @@ impl nn::Parameters<f32> for ParamVector {
         (&mut self.value, &self.grad)
     }
 }
+
+/// `min(Q₁, Q₂)(s, a)` per row into `out`: the value IQL and CQL improve
+/// their policies against, and report as their estimate.
+pub(crate) fn twin_min<'a>(
+    critic1: &mut Mlp<f32>,
+    critic2: &mut Mlp<f32>,
+    state: &Matrix<f32>,
+    action: &Matrix<f32>,
+    out: &'a mut Matrix<f32>,
+) -> &'a Matrix<f32> {
+    out.copy_from(critic1.forward(&[state, action]));
+    let q2 = critic2.forward(&[state, action]);
+    for (m, &b) in out.as_mut_slice().iter_mut().zip(q2.as_slice()) {
+        *m = m.min(b);
+    }
+    out
+}

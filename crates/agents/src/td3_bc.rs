@@ -387,8 +387,7 @@ impl Agent for Td3Bc {
 mod tests {
     use super::*;
     use crate::agent::Transitions;
-    use crate::testutil::{self, DIMS};
-    use nn::Parameters;
+    use crate::testutil::{self, DIMS, params};
 
     /// One state, terminal after one step, actions uniform on [−1, 1] and
     /// r(a) = scale·(1 − (a − 0.4)²); `n` iterations.
@@ -464,12 +463,6 @@ mod tests {
             .act(&Matrix::from_vec(1, 2, vec![0.3, -0.2]).unwrap())
             .get(0, 0);
         assert!(pi.abs() < 0.03, "α = 0: π = {pi}");
-    }
-
-    fn params(net: &nn::Mlp<f32>) -> Vec<Vec<f32>> {
-        (0..net.num_tensors())
-            .map(|i| net.tensor(i).to_vec())
-            .collect()
     }
 
     #[test]

@@ -2,6 +2,7 @@
 
 use crate::agent::{Agent, Dims, Transitions};
 use crate::bench::random_transitions;
+use nn::Parameters;
 
 /// Small Hopper-like dimensions for tests.
 pub const DIMS: Dims = Dims {
@@ -9,6 +10,31 @@ pub const DIMS: Dims = Dims {
     action_dim: 2,
     max_action: 1.0,
 };
+
+/// The one-state bandit of the offline baselines' learning tests: dims
+/// (2, 1), the state [0.3, −0.2], terminal after one step; half the actions
+/// −0.5 with reward 0, half 0.5 with reward 1.
+pub fn two_armed() -> (Dims, Transitions) {
+    let dims = Dims {
+        state_dim: 2,
+        action_dim: 1,
+        max_action: 1.0,
+    };
+    let mut data = Transitions::new(2, 1);
+    let s = [0.3, -0.2];
+    for i in 0..100 {
+        let (a, r) = if i % 2 == 0 { (-0.5, 0.0) } else { (0.5, 1.0) };
+        data.push(&s, &[a], r, &s, false);
+    }
+    (dims, data)
+}
+
+/// Every parameter tensor of `net`, for bit-exact comparisons.
+pub fn params(net: &nn::Mlp<f32>) -> Vec<Vec<f32>> {
+    (0..net.num_tensors())
+        .map(|i| net.tensor(i).to_vec())
+        .collect()
+}
 
 /// A batch of random transitions of [`DIMS`].
 pub fn data() -> Transitions {
