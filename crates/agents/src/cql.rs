@@ -234,7 +234,9 @@ pub struct Cql {
     next_n: Draw,
     policy: Draw,
     state_n: Matrix<f32>,
-    next_state_n: Matrix<f32>,
+    /// The policy's outputs `[μ | log σ]` on s and s′, each row n times.
+    current_out_n: Matrix<f32>,
+    next_out_n: Matrix<f32>,
     uniform: Matrix<f32>,
     stacked_state: Matrix<f32>,
     stacked_action: Matrix<f32>,
@@ -296,7 +298,8 @@ impl Cql {
             next_n: Draw::default(),
             policy: Draw::default(),
             state_n: Matrix::default(),
-            next_state_n: Matrix::default(),
+            current_out_n: Matrix::default(),
+            next_out_n: Matrix::default(),
             uniform: Matrix::default(),
             stacked_state: Matrix::default(),
             stacked_action: Matrix::default(),
@@ -517,14 +520,16 @@ impl Agent for Cql {
 
         // Samples of the policy as it stands, held fixed (detached): a′ for
         // the target, n actions per s and per s′ for the penalty.
+        // The policy's output on a row depends on that row alone, so it is
+        // computed once per state and repeated n times, not recomputed.
         let out = self.actor.net.forward(&[&self.batch.next_state]);
         self.next.sample(out, max, &mut self.rng);
+        repeat_rows(out, n, &mut self.next_out_n);
+        let out = self.actor.net.forward(&[&self.batch.state]);
+        repeat_rows(out, n, &mut self.current_out_n);
+        self.current_n.sample(&self.current_out_n, max, &mut self.rng);
+        self.next_n.sample(&self.next_out_n, max, &mut self.rng);
         repeat_rows(&self.batch.state, n, &mut self.state_n);
-        repeat_rows(&self.batch.next_state, n, &mut self.next_state_n);
-        let out = self.actor.net.forward(&[&self.state_n]);
-        self.current_n.sample(out, max, &mut self.rng);
-        let out = self.actor.net.forward(&[&self.next_state_n]);
-        self.next_n.sample(out, max, &mut self.rng);
         self.critic_target(alpha);
         self.stack_pairs();
 
@@ -574,12 +579,12 @@ impl Agent for Cql {
     fn flops_per_iteration(&self) -> f64 {
         let (b, n) = (self.config.batch_size, self.config.n_actions);
         let (actor, critic) = (&self.actor.net, &self.critic1.net);
-        // The policy on s′, s×n, s′×n and s; both target critics on
+        // The policy on s′ and s (twice); both target critics on
         // (s′, a′); the policy step: both critics forward and back to a,
         // the policy back; each critic forward and backward over the
         // (1 + 3n)·b stacked pairs.
         let stacked = (1 + 3 * n) * b;
-        actor.forward_flops((2 + 2 * n) * b)
+        actor.forward_flops(3 * b)
             + 2.0 * critic.forward_flops(b)
             + 2.0 * (critic.forward_flops(b) + critic.backward_inputs_flops(b))
             + actor.backward_params_flops(b)
