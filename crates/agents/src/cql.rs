@@ -527,7 +527,8 @@ impl Agent for Cql {
         repeat_rows(out, n, &mut self.next_out_n);
         let out = self.actor.net.forward(&[&self.batch.state]);
         repeat_rows(out, n, &mut self.current_out_n);
-        self.current_n.sample(&self.current_out_n, max, &mut self.rng);
+        self.current_n
+            .sample(&self.current_out_n, max, &mut self.rng);
         self.next_n.sample(&self.next_out_n, max, &mut self.rng);
         repeat_rows(&self.batch.state, n, &mut self.state_n);
         self.critic_target(alpha);
