@@ -1,5 +1,5 @@
 //! Batches from recorded datasets: episodes read from a Minari dataset
-//! ([`crate::minari`]) become a batch in the cache, named by the hash of the
+//! ([`crate::minari`]) or a D4RL file ([`crate::d4rl`]) become a batch in the cache, named by the hash of the
 //! source's bytes, with the same transition semantics as our own batches.
 //!
 //! Transition `t` of an episode of `T` steps is `(observations[t],
@@ -31,6 +31,10 @@ pub const DATASET_KIND: &str = "dataset";
 pub struct Episode {
     /// Observations, `(steps + 1) × obs`, row-major.
     pub observations: Vec<f64>,
+    /// Each step's next observation, `steps × obs`, where the source
+    /// records it apart (D4RL's `next_observations`); otherwise row t + 1
+    /// of `observations`.
+    pub next_observations: Option<Vec<f64>>,
     /// Actions, `steps × action`.
     pub actions: Vec<f64>,
     /// Rewards, `steps`.
@@ -229,7 +233,10 @@ fn write_dataset(
                 obs: &episode.observations[t * obs_dim..(t + 1) * obs_dim],
                 action: &episode.actions[t * act_dim..(t + 1) * act_dim],
                 reward: episode.rewards[t],
-                next_obs: &episode.observations[(t + 1) * obs_dim..(t + 2) * obs_dim],
+                next_obs: match &episode.next_observations {
+                    Some(next) => &next[t * obs_dim..(t + 1) * obs_dim],
+                    None => &episode.observations[(t + 1) * obs_dim..(t + 2) * obs_dim],
+                },
                 not_done: !terminal,
                 episode: index as u32,
                 t: t as u32,

@@ -16,10 +16,11 @@
 //! the same one. [`BatchFile`] opens a batch, checking its checksum.
 //!
 //! Recorded datasets become batches too: [`DatasetSource`] reads a Minari
-//! dataset and [`Cache::import`] turns it into a batch named by the hash of
+//! dataset or a D4RL file and [`Cache::import`] turns it into a batch named by the hash of
 //! its bytes ([`dataset`]).
 
 mod buffer;
+mod d4rl;
 pub mod dataset;
 mod evaluate;
 mod format;

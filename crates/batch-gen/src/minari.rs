@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
+use crate::d4rl::D4rl;
 use crate::dataset::{DatasetCell, Episode};
 use crate::format::BatchError;
 use crate::minari_arrow::Arrow;
@@ -211,6 +212,8 @@ enum Backend {
     Hdf5,
     /// One directory of Arrow IPC files per episode ([`crate::minari_arrow`]).
     Arrow,
+    /// Not Minari: a D4RL file's flat arrays ([`crate::d4rl`]).
+    D4rl,
 }
 
 impl Backend {
@@ -218,6 +221,7 @@ impl Backend {
         match self {
             Backend::Hdf5 => "minari-hdf5",
             Backend::Arrow => "minari-arrow",
+            Backend::D4rl => "d4rl-hdf5",
         }
     }
 }
@@ -234,12 +238,16 @@ pub struct Shape {
 }
 
 impl DatasetSource {
-    /// Finds the dataset at `path` (a dataset directory holding `data/`, or
-    /// that data directory itself) and reads its metadata.
+    /// Finds the dataset at `path` (a Minari dataset directory holding
+    /// `data/`, or that data directory itself, or a D4RL HDF5 file) and
+    /// reads its metadata.
     ///
     /// # Errors
     /// [`ImportError::Bad`] naming a missing file or a malformed key.
     pub fn open(path: &Path) -> Result<DatasetSource, ImportError> {
+        if path.is_file() {
+            return Self::open_d4rl(path);
+        }
         let dir = if path.join("data").join(METADATA_FILE).is_file() {
             path.join("data")
         } else if path.join(METADATA_FILE).is_file() {
@@ -347,6 +355,7 @@ impl DatasetSource {
             Backend::Hdf5 => Hdf5::open(&data_path)?.has_physics()?,
             Backend::Arrow if total_episodes == 0 => false,
             Backend::Arrow => Arrow::new(&data_path).has_physics()?,
+            Backend::D4rl => unreachable!("a D4RL file is opened by open_d4rl"),
         };
         Ok(DatasetSource {
             metadata_path,
@@ -359,6 +368,41 @@ impl DatasetSource {
             total_episodes,
             total_steps,
             physics,
+        })
+    }
+
+    /// A D4RL file: its sizes and episodes from its arrays; it names no
+    /// task (the flat layout has no place for one).
+    fn open_d4rl(path: &Path) -> Result<DatasetSource, ImportError> {
+        if !D4rl::is_d4rl(path)? {
+            return Err(bad(
+                path,
+                "observations",
+                "missing: a D4RL file holds `observations`, `actions`, `rewards` and \
+                 `terminals` at its root (a Minari dataset is a directory)",
+            ));
+        }
+        let d4rl = D4rl::open(path)?;
+        let flat = |n: usize| BoxSpace {
+            dtype: "float64".into(),
+            shape: vec![n],
+        };
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        Ok(DatasetSource {
+            metadata_path: path.to_path_buf(),
+            data_path: path.to_path_buf(),
+            backend: Backend::D4rl,
+            metadata: serde_json::json!({
+                "dataset_id": name,
+                "next_observations": d4rl.next_observations,
+                "timeouts": d4rl.timeouts,
+            }),
+            env_id: None,
+            observation: flat(d4rl.obs),
+            action: flat(d4rl.action),
+            total_episodes: d4rl.spans.len(),
+            total_steps: d4rl.steps(),
+            physics: d4rl.physics,
         })
     }
 
@@ -390,6 +434,16 @@ impl DatasetSource {
     /// What the batch header records of the source.
     pub fn describe(&self) -> Value {
         let meta = |k: &str| self.metadata.get(k).cloned().unwrap_or(Value::Null);
+        if self.backend == Backend::D4rl {
+            return serde_json::json!({
+                "format": self.backend.format(),
+                "dataset_id": meta("dataset_id"),
+                "next_observations": meta("next_observations"),
+                "timeouts": meta("timeouts"),
+                "total_episodes": self.total_episodes,
+                "total_steps": self.total_steps,
+            });
+        }
         serde_json::json!({
             "format": self.backend.format(),
             "dataset_id": meta("dataset_id"),
@@ -406,7 +460,8 @@ impl DatasetSource {
 
     /// sha256 over the bytes of `metadata.json` and the data files (the
     /// HDF5 file, or every file of every episode's directory), each framed
-    /// by its name relative to the data directory and its length.
+    /// by its name relative to the data directory and its length; of a
+    /// D4RL file, over its bytes framed by its name and length.
     ///
     /// # Errors
     /// If a file cannot be read.
@@ -415,6 +470,10 @@ impl DatasetSource {
         match self.backend {
             Backend::Hdf5 => files.push((HDF5_FILE.to_string(), self.data_path.clone())),
             Backend::Arrow => files.extend(Arrow::new(&self.data_path).files(self.total_episodes)?),
+            Backend::D4rl => {
+                let name = self.data_path.file_name().unwrap_or_default();
+                files = vec![(name.to_string_lossy().into_owned(), self.data_path.clone())];
+            }
         }
         let mut hasher = Sha256::new();
         for (name, path) in &files {
@@ -454,6 +513,14 @@ impl DatasetSource {
                     path: self.metadata_path.clone(),
                     id: id.clone(),
                 });
+            }
+            (None, None) if self.backend == Backend::D4rl => {
+                return Err(bad(
+                    &self.metadata_path,
+                    "env",
+                    "a D4RL file does not name its task: name one with the same observation \
+                     and action sizes with --env (in a spec, the dataset entry's `env`)",
+                ));
             }
             (None, None) => {
                 return Err(bad(
@@ -535,6 +602,7 @@ impl DatasetSource {
                     each(i, arrow.episode(i, shape)?)?;
                 }
             }
+            Backend::D4rl => D4rl::open(&self.data_path)?.read_episodes(shape, &mut each)?,
         }
         if steps != self.total_steps {
             return Err(bad(

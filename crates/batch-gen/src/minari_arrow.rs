@@ -211,6 +211,7 @@ impl Arrow {
         };
         Ok(Episode {
             observations,
+            next_observations: None,
             actions,
             rewards,
             terminations,

@@ -45,8 +45,11 @@ fn elements(dt: &rust_hdf5::DatatypeMessage) -> Elements {
 
 impl Hdf5 {
     pub(crate) fn open(path: &Path) -> Result<Hdf5, ImportError> {
-        let file = rust_hdf5::H5File::open(path)
-            .map_err(|e| bad(path, HDF5_FILE, format!("not a readable HDF5 file: {e}")))?;
+        let file = rust_hdf5::H5File::open(path).map_err(|e| {
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+            let key = name.unwrap_or_else(|| HDF5_FILE.into());
+            bad(path, key, format!("not a readable HDF5 file: {e}"))
+        })?;
         Ok(Hdf5 {
             path: path.to_path_buf(),
             file,
@@ -97,9 +100,22 @@ impl Hdf5 {
         })
     }
 
+    /// Whether `key` is an array (not a group, not missing).
+    pub(crate) fn has_array(&self, key: &str) -> bool {
+        self.file.dataset(key).is_ok()
+    }
+
+    /// The `(cols, rows)` of the two-dimensional array `key`.
+    pub(crate) fn matrix_shape(&self, key: &str) -> Result<(usize, usize), ImportError> {
+        match self.dataset(key)?.shape()[..] {
+            [rows, cols] if cols > 0 => Ok((cols, rows)),
+            ref dims => Err(self.bad(key, format!("shape {dims:?}, expected [N, dim]"))),
+        }
+    }
+
     /// A float array of `rows × cols` (`cols == 0`: one dimension; `rows`
     /// `None`: any), as f64, with its row count.
-    fn floats(
+    pub(crate) fn floats(
         &self,
         key: &str,
         rows: Option<usize>,
@@ -145,7 +161,7 @@ impl Hdf5 {
 
     /// A flag per step: numpy bools (h5py's FALSE/TRUE enum over int8) or
     /// 0/1 bytes.
-    fn flags(&self, key: &str, rows: usize) -> Result<Vec<bool>, ImportError> {
+    pub(crate) fn flags(&self, key: &str, rows: usize) -> Result<Vec<bool>, ImportError> {
         let ds = self.dataset(key)?;
         let dt = ds.datatype().map_err(|e| self.bad(key, e.to_string()))?;
         match elements(&dt) {
@@ -172,6 +188,28 @@ impl Hdf5 {
                 0 => Ok(false),
                 1 => Ok(true),
                 other => Err(self.bad(key, format!("{other} at row {i}; booleans are 0 or 1"))),
+            })
+            .collect()
+    }
+
+    /// A flag per row as [`Hdf5::flags`] reads them, or floats that are 0
+    /// or 1 (older D4RL files keep `terminals` as float32).
+    pub(crate) fn flags_or_floats(&self, key: &str, rows: usize) -> Result<Vec<bool>, ImportError> {
+        let dt = self
+            .dataset(key)?
+            .datatype()
+            .map_err(|e| self.bad(key, e.to_string()))?;
+        if !matches!(elements(&dt), Elements::Float(_)) {
+            return self.flags(key, rows);
+        }
+        let (values, _) = self.floats(key, Some(rows), 0)?;
+        values
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| match v {
+                0.0 => Ok(false),
+                1.0 => Ok(true),
+                other => Err(self.bad(key, format!("{other} at row {i}; flags are 0 or 1"))),
             })
             .collect()
     }
@@ -218,6 +256,7 @@ impl Hdf5 {
         };
         Ok(Episode {
             observations,
+            next_observations: None,
             actions,
             rewards,
             terminations,

@@ -1,4 +1,5 @@
-//! `batchrl batch info FILE | batch export FILE --npz OUT | batch import PATH`.
+//! `batchrl batch info FILE | batch export FILE --npz OUT | batch import PATH`
+//! (a Minari dataset directory or a D4RL file).
 
 use std::path::{Path, PathBuf};
 
@@ -22,13 +23,14 @@ pub enum BatchCommand {
         #[arg(long)]
         npz: PathBuf,
     },
-    /// Imports a Minari dataset (HDF5 or Arrow backend) into the batch cache: prints
-    /// the batch file's path and a one-line summary.
+    /// Imports a Minari dataset (HDF5 or Arrow backend) or a D4RL HDF5 file into the
+    /// batch cache: prints the batch file's path and a one-line summary.
     Import {
-        /// The dataset directory (holding data/metadata.json and the data beside it).
+        /// The Minari dataset directory (holding data/metadata.json and the data
+        /// beside it), or the D4RL file.
         path: PathBuf,
-        /// The task to train and evaluate on (default: the dataset's env_spec
-        /// id); its observation and action sizes must match the dataset's.
+        /// The task to train and evaluate on (default: a Minari dataset's env_spec
+        /// id; a D4RL file needs it); its observation and action sizes must match.
         #[arg(long)]
         env: Option<String>,
         /// The shared batch cache (default: results/.batches).

@@ -39,13 +39,15 @@ enum BatchEntry {
 #[derive(Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct DatasetEntry {
-    /// The Minari dataset directory, relative to the spec file's directory.
+    /// The Minari dataset directory or D4RL file, relative to the spec
+    /// file's directory.
     dataset: String,
-    /// The task (default: the dataset's `env_spec` id).
+    /// The task (default: a Minari dataset's `env_spec` id; a D4RL file
+    /// needs it).
     #[serde(default)]
     env: Option<String>,
     /// The batch's label in result paths and figures (default: the
-    /// directory's name).
+    /// directory's name, or the file's stem).
     #[serde(default)]
     name: Option<String>,
 }
@@ -645,6 +647,11 @@ fn resolve_dataset(
         .map_err(|e| ctx.err(span.clone(), "batches.dataset", e))?;
     let label = match entry.name {
         Some(name) => name,
+        // A directory's name, or a file's without its extension.
+        None if dir.is_file() => dir
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
         None => std::path::Path::new(&entry.dataset)
             .components()
             .next_back()
