@@ -331,6 +331,11 @@ value_samples = 8
     let cell = |line: &str, i: usize| line.split('|').nth(i + 1).unwrap().trim().to_string();
     assert_eq!(cell(&row("plain"), 6), "—", "{summary}");
     assert_ne!(cell(&row("hopper-qpos-v0"), 6), "—", "{summary}");
+    // Normalized by the dataset's own ref_min_score 0 and ref_max_score 1000.
+    let mean = |text: String| -> f64 { text.split(' ').next().unwrap().parse().unwrap() };
+    let line = row("plain");
+    let (raw, scaled) = (mean(cell(&line, 3)), mean(cell(&line, 9)));
+    assert!((scaled - raw / 10.0).abs() <= 0.06, "{raw} → {scaled}: {summary}");
     assert!(!e2e::files_with_ext(&out.join("figures"), "png").is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -143,6 +143,35 @@ fn dims_of(env: &dyn mjenv::Env) -> Dims {
     }
 }
 
+/// Episodes of [`random_policy_return`] **(decision)**.
+pub const RANDOM_RETURN_EPISODES: u64 = 10;
+
+/// The uniform random policy's mean undiscounted return on `env`, over
+/// [`RANDOM_RETURN_EPISODES`] episodes reset with seeds 0, 1, … and actions
+/// from a generator seeded 0: the 0 of our batches' normalized scores, as a
+/// random policy's return is D4RL's (`REF_MIN_SCORE`).
+///
+/// # Errors
+/// If the env is unknown.
+pub fn random_policy_return(env: &str) -> Result<f64, GenError> {
+    let mut env = mjenv::make(env)?;
+    let mut rng = AgentRng::seed_from_u64(0);
+    let mut action = vec![0.0; env.spec().act_dim];
+    let mut total = 0.0;
+    for seed in 0..RANDOM_RETURN_EPISODES {
+        env.reset(Some(seed));
+        loop {
+            uniform_action(env.as_ref(), &mut rng, &mut action);
+            let step = env.step(&action);
+            total += step.reward;
+            if step.terminal || step.truncated {
+                break;
+            }
+        }
+    }
+    Ok(total / RANDOM_RETURN_EPISODES as f64)
+}
+
 fn uniform_action(env: &dyn mjenv::Env, rng: &mut AgentRng, out: &mut [f64]) {
     let s = env.spec();
     for (j, a) in out.iter_mut().enumerate() {

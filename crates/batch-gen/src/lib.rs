@@ -39,8 +39,8 @@ pub use dataset::{DATASET_KIND, DatasetCell, Imported};
 pub use evaluate::{Rollouts, episode_returns, eval_reset_seeds, mean_std};
 pub use format::{BatchError, BatchFile, BatchHeader, Column, FORMAT_VERSION, MAGIC, write_batch};
 pub use generate::{
-    BehavioralOutcome, Cache, open_cached, rank_experts, replay_concurrent, set_aside_if_bad,
-    train_behavioral,
+    BehavioralOutcome, Cache, RANDOM_RETURN_EPISODES, open_cached, random_policy_return,
+    rank_experts, replay_concurrent, set_aside_if_bad, train_behavioral,
 };
 pub use minari::{DatasetSource, ImportError};
 pub use output::{Output, OutputError};

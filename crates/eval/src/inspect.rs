@@ -7,11 +7,14 @@
 //! seeds), the best return (the single best evaluation of any seed after
 //! iteration 0: the max over seeds of each seed's best), the final value
 //! estimate and MC true value (each seed's last, mean over seeds), the
-//! behavioural reference (`summary::behavioral_reference`, mean over seeds)
-//! and the late spread (`summary::late_spread`, mean over seeds).
+//! behavioural reference (`summary::behavioral_reference`, mean over seeds),
+//! the late spread (`summary::late_spread`, mean over seeds) and the final
+//! return normalized (`summary::score_range`, mean ± std over seeds).
 
 use crate::mcap_log::{LogError, RunLogReader, RunRecord};
 use crate::summary::{AgentSummary, SummaryError, load_results};
+use batch_gen::RANDOM_RETURN_EPISODES;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -258,22 +261,23 @@ fn row(a: &AgentSummary) -> String {
         Some((lo, hi)) => format!("{lo}–{hi}"),
         None => "—".into(),
     };
-    let fin = a
-        .final_return
-        .map(|(m, s)| format!("{} ± {}", fmt_num(m), fmt_num(s)))
-        .unwrap_or_else(|| "—".into());
+    let pm = |x: Option<(f64, f64)>| {
+        x.map(|(m, s)| format!("{} ± {}", fmt_num(m), fmt_num(s)))
+            .unwrap_or_else(|| "—".into())
+    };
     format!(
-        "| {} | {}/{} | {} | {} | {} | {} | {} | {} | {} |",
+        "| {} | {}/{} | {} | {} | {} | {} | {} | {} | {} | {} |",
         a.agent,
         a.seeds_finished,
         a.seeds_total,
         iters,
-        fin,
+        pm(a.final_return),
         opt(a.best_return),
         opt(a.value_estimate),
         opt(a.true_value),
         opt(a.behavioral),
-        opt(a.late_spread)
+        opt(a.late_spread),
+        pm(a.normalized_return)
     )
 }
 
@@ -290,18 +294,30 @@ pub fn summary_markdown(dir: &Path) -> Result<String, SummaryError> {
          each seed's last, mean over seeds. Behavioral: the batch's mean episode return, or \
          for concurrent batches the behavioural agent's last evaluation (the figure's line). \
          Late spread: the std of a seed's evaluation returns over the second half of \
-         its training, mean over seeds (lower is more stable).\n"
+         its training, mean over seeds (lower is more stable). Normalized: the final return \
+         as 100 · (R − lo) / (hi − lo), where lo and hi are a dataset's own reference \
+         returns (Minari's ref_min_score and ref_max_score) if it has them, otherwise the \
+         uniform random policy's mean return over {RANDOM_RETURN_EPISODES} episodes (below) \
+         and the behavioral column; none on random batches.\n"
     );
+    let mut random = BTreeMap::new();
+    for env in results.envs() {
+        let r = batch_gen::random_policy_return(&env).ok();
+        let _ = writeln!(s, "Random policy's return on {env}: {}", opt(r));
+        random.insert(env, r);
+    }
+    let _ = writeln!(s);
     let mut unreadable = Vec::new();
     for cell in &results.cells {
         let _ = writeln!(s, "## {}\n", cell.title());
         let _ = writeln!(
             s,
-            "| agent | seeds done | iteration | final return | best return | value estimate | true value | behavioral | late spread |"
+            "| agent | seeds done | iteration | final return | best return | value estimate | true value | behavioral | late spread | normalized |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+        let random = random.get(&cell.env).copied().flatten();
         for agent in &cell.agents {
-            let _ = writeln!(s, "{}", row(&agent.summary()));
+            let _ = writeln!(s, "{}", row(&agent.summary(random)));
             unreadable.extend(agent.unreadable.iter().cloned());
         }
         let _ = writeln!(s);

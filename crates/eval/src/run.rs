@@ -207,6 +207,14 @@ pub fn execute(
         log::warn!("{}: {why}", config.batch.display());
         extra.insert("true_value".to_string(), why);
     }
+    // A dataset's own reference returns (Minari's ref_min_score and
+    // ref_max_score) set its normalized scores' 0 and 100.
+    let source = &batch.header().config["source"];
+    for key in ["ref_min_score", "ref_max_score"] {
+        if let Some(v) = source[key].as_f64().filter(|v| v.is_finite()) {
+            extra.insert(key.to_string(), v.to_string());
+        }
+    }
     let meta = RunMeta {
         config: serde_json::json!({ "run": config, "agent_resolved": agent.config() }),
         crate_version: env!("CARGO_PKG_VERSION").to_string(),

@@ -397,6 +397,9 @@ pub struct AgentSummary {
     /// Stability: mean over seeds of the std of each seed's evaluation
     /// returns over the second half of its training ([`late_spread`]).
     pub late_spread: Option<f64>,
+    /// Mean ± std over seeds of each seed's last evaluation return on the
+    /// normalized scale ([`score_range`]), where every seed has a range.
+    pub normalized_return: Option<(f64, f64)>,
 }
 
 /// What a run is compared with, as its figure draws it: the behavioural
@@ -423,13 +426,49 @@ pub fn late_spread(evals: &[crate::mcap_log::EvalReturn]) -> Option<f64> {
     mean_std(&late).map(|(_, sd)| sd)
 }
 
+/// The returns that score 0 and 100 on a run's normalized scale: a
+/// dataset's own reference returns where its log has them (Minari's
+/// `ref_min_score`, `ref_max_score`), otherwise `random` (the uniform
+/// random policy's return on the env, [`batch_gen::random_policy_return`])
+/// and the behavioural reference, as D4RL scores against a random and an
+/// expert policy **(decision)**. `None` where the range is empty or
+/// unknown, as on a random batch, whose behavioural policy is the random one.
+pub fn score_range(record: &RunRecord, random: Option<f64>) -> Option<(f64, f64)> {
+    let logged = |key: &str| {
+        record
+            .meta
+            .as_ref()?
+            .extra
+            .get(key)?
+            .parse::<f64>()
+            .ok()
+            .and_then(finite)
+    };
+    let (lo, hi) = match (logged("ref_min_score"), logged("ref_max_score")) {
+        (Some(lo), Some(hi)) => (lo, hi),
+        _ if record.meta.as_ref().and_then(|m| m.extra.get("batch"))
+            == Some(&"random".to_string()) =>
+        {
+            return None;
+        }
+        _ => (random?, behavioral_reference(record)?),
+    };
+    (hi > lo).then_some((lo, hi))
+}
+
+/// `100 · (r − lo) / (hi − lo)`.
+pub fn normalized(r: f64, (lo, hi): (f64, f64)) -> f64 {
+    100.0 * (r - lo) / (hi - lo)
+}
+
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
 impl AgentRuns {
-    /// The agent's row of the summary table.
-    pub fn summary(&self) -> AgentSummary {
+    /// The agent's row of the summary table; `random` is the uniform random
+    /// policy's return on the cell's env, for [`score_range`].
+    pub fn summary(&self, random: Option<f64>) -> AgentSummary {
         let records = || self.runs.iter().map(|r| &r.record);
         let last_evals: Vec<_> = records().filter_map(|r| r.eval_return.last()).collect();
         let mean_of = |xs: Vec<f64>| mean_std(&xs).map(|(m, _)| m);
@@ -473,6 +512,13 @@ impl AgentRuns {
                     .filter_map(|r| late_spread(&r.eval_return))
                     .collect(),
             ),
+            normalized_return: records()
+                .map(|r| {
+                    let last = finite(r.eval_return.last()?.mean)?;
+                    Some(normalized(last, score_range(r, random)?))
+                })
+                .collect::<Option<Vec<f64>>>()
+                .and_then(|xs| mean_std(&xs)),
         }
     }
 }
@@ -533,6 +579,68 @@ mod tests {
         }
     }
 
+    fn with_extra(mut r: RunRecord, extra: &[(&str, &str)]) -> RunRecord {
+        r.meta = Some(crate::mcap_log::RunMeta {
+            config: serde_json::Value::Null,
+            crate_version: String::new(),
+            batch_hash: String::new(),
+            seed: 0,
+            extra: extra
+                .iter()
+                .map(|&(k, v)| (k.to_string(), v.to_string()))
+                .collect(),
+        });
+        r
+    }
+
+    #[test]
+    fn scores_are_normalized_by_a_datasets_references_else_random_and_behavioral() {
+        // Our batch: 0 is the random policy's return, 100 the behavioural one's.
+        let ours = with_extra(
+            record(150.0, &[], &[(0, 1.0), (100, 90.0)]),
+            &[("batch", "final")],
+        );
+        assert_eq!(score_range(&ours, Some(30.0)), Some((30.0, 150.0)));
+        assert_eq!(normalized(90.0, (30.0, 150.0)), 50.0);
+        assert_eq!(score_range(&ours, None), None, "no random return, no range");
+        // A dataset's own references win.
+        let refs = [
+            ("batch", "d"),
+            ("ref_min_score", "-10"),
+            ("ref_max_score", "10"),
+        ];
+        let dataset = with_extra(record(150.0, &[], &[(0, 1.0)]), &refs);
+        assert_eq!(score_range(&dataset, Some(30.0)), Some((-10.0, 10.0)));
+        // A random batch's behavioural policy is the random one; an empty or
+        // inverted range scores nothing.
+        let random = with_extra(record(31.0, &[], &[(0, 1.0)]), &[("batch", "random")]);
+        assert_eq!(score_range(&random, Some(30.0)), None);
+        let poor = with_extra(record(20.0, &[], &[(0, 1.0)]), &[("batch", "imitation")]);
+        assert_eq!(score_range(&poor, Some(30.0)), None);
+        // The row: mean ± std over seeds of each seed's own normalized return.
+        let other = with_extra(
+            record(130.0, &[], &[(0, 1.0), (100, 130.0)]),
+            &[("batch", "final")],
+        );
+        let runs = AgentRuns {
+            agent: "BCQ".into(),
+            runs: [ours, other]
+                .into_iter()
+                .enumerate()
+                .map(|(seed, record)| SeedRun {
+                    seed: seed as u64,
+                    record,
+                })
+                .collect(),
+            unreadable: vec![],
+        };
+        assert_eq!(
+            runs.summary(Some(30.0)).normalized_return,
+            Some((75.0, 25.0))
+        );
+        assert_eq!(runs.summary(None).normalized_return, None);
+    }
+
     #[test]
     fn behavioral_reference_is_the_agents_last_evaluation_when_logged() {
         let fixed = record(150.0, &[], &[(0, 1.0)]);
@@ -553,7 +661,7 @@ mod tests {
             ],
             unreadable: vec![],
         };
-        assert_eq!(runs.summary().behavioral, Some(200.0));
+        assert_eq!(runs.summary(None).behavioral, Some(200.0));
     }
 
     #[test]
@@ -566,7 +674,7 @@ mod tests {
             }],
             unreadable: vec![],
         };
-        assert_eq!(runs.summary().best_return, Some(80.0));
+        assert_eq!(runs.summary(None).best_return, Some(80.0));
     }
 
     #[test]
