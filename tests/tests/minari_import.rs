@@ -335,7 +335,19 @@ value_samples = 8
     let mean = |text: String| -> f64 { text.split(' ').next().unwrap().parse().unwrap() };
     let line = row("plain");
     let (raw, scaled) = (mean(cell(&line, 3)), mean(cell(&line, 9)));
-    assert!((scaled - raw / 10.0).abs() <= 0.06, "{raw} → {scaled}: {summary}");
+    assert!(
+        (scaled - raw / 10.0).abs() <= 0.06,
+        "{raw} → {scaled}: {summary}"
+    );
     assert!(!e2e::files_with_ext(&out.join("figures"), "png").is_empty());
+    let o = batchrl(&["plot", arg(&out), "--normalized"]);
+    assert_ok(&o, "plot --normalized");
+    assert!(!text(&o.stderr).contains("left out"), "{}", text(&o.stderr));
+    let png = out.join("figures").join("datasets-normalized.png");
+    assert!(
+        std::fs::metadata(&png).unwrap().len() > 10_000,
+        "{}",
+        png.display()
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

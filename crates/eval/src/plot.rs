@@ -416,6 +416,11 @@ where
             x_scale,
             x_max,
             x_desc: &x_desc,
+            returns_desc: if results.normalized {
+                "Normalized Return"
+            } else {
+                "Average Return"
+            },
         };
         draw_returns(&left, &series, &ctx)?;
         draw_values(&right, &series, panel.value_axis, &ctx)?;
@@ -427,6 +432,8 @@ struct Axes<'a> {
     x_scale: f64,
     x_max: f64,
     x_desc: &'a str,
+    /// The returns panel's label: raw or normalized returns.
+    returns_desc: &'a str,
 }
 
 /// Unit and label of the time axis: the paper's "Time steps (1e5)" for long
@@ -616,7 +623,7 @@ where
         .x_label_area_size(70)
         .y_label_area_size(110)
         .build_cartesian_2d(0.0..axes.x_max, Ticked::new(lo..hi, ticks))?;
-    configure_mesh(&mut chart, axes, "Average Return", &|v| tick_label(*v))?;
+    configure_mesh(&mut chart, axes, axes.returns_desc, &|v| tick_label(*v))?;
     let x = |i: u64| i as f64 / axes.x_scale;
     for a in &series.agents {
         if a.returns.is_empty() {

@@ -202,9 +202,56 @@ pub struct Results {
     pub scale: String,
     /// Cells, envs alphabetically, batches in the paper's order.
     pub cells: Vec<CellRuns>,
+    /// Whether the returns are on the normalized scale ([`Results::normalize`]).
+    pub normalized: bool,
 }
 
 impl Results {
+    /// Puts every run's evaluation returns and behavioural reference on the
+    /// normalized scale of [`score_range`] (the behavioural reference of our
+    /// batches becomes 100), the random policy's returns from
+    /// `random_return` per env; runs without a range are left out, and
+    /// returned as `(env, batch, agent, seed)`.
+    pub fn normalize(
+        &mut self,
+        random_return: &dyn Fn(&str) -> Option<f64>,
+    ) -> Vec<(String, String, String, u64)> {
+        let mut left_out = Vec::new();
+        for cell in &mut self.cells {
+            let random = random_return(&cell.env);
+            for agent in &mut cell.agents {
+                agent.runs.retain_mut(|run| {
+                    let r = &mut run.record;
+                    let Some(range) = score_range(r, random) else {
+                        left_out.push((
+                            cell.env.clone(),
+                            cell.batch.clone(),
+                            agent.agent.clone(),
+                            run.seed,
+                        ));
+                        return false;
+                    };
+                    for e in &mut r.eval_return {
+                        e.mean = normalized(e.mean, range);
+                        e.std *= 100.0 / (range.1 - range.0);
+                        e.returns
+                            .iter_mut()
+                            .for_each(|x| *x = normalized(*x, range));
+                    }
+                    for b in &mut r.behavioral_return {
+                        b.mean = normalized(b.mean, range);
+                    }
+                    for b in &mut r.batch_info {
+                        b.mean_episode_return = normalized(b.mean_episode_return, range);
+                    }
+                    true
+                });
+            }
+        }
+        self.normalized = true;
+        left_out
+    }
+
     /// Every agent of the dir in the paper's order (fixes colours across panels).
     pub fn agents(&self) -> Vec<String> {
         let set: BTreeSet<String> = self
@@ -310,6 +357,7 @@ pub fn load_results(dir: &Path) -> Result<Results, SummaryError> {
         scale: planned("scale").unwrap_or_else(|| dir_name(Some(&abs))),
         dir: dir.to_owned(),
         cells,
+        normalized: false,
     })
 }
 
@@ -639,6 +687,45 @@ mod tests {
             Some((75.0, 25.0))
         );
         assert_eq!(runs.summary(None).normalized_return, None);
+    }
+
+    #[test]
+    fn normalizing_results_rescales_returns_and_leaves_out_runs_without_a_range() {
+        let run = |seed, batch: &str, batch_return| SeedRun {
+            seed,
+            record: with_extra(
+                record(batch_return, &[], &[(0, 10.0), (100, 70.0)]),
+                &[("batch", batch)],
+            ),
+        };
+        let cell = |batch: &str, batch_return| CellRuns {
+            env: "Hopper-v1".into(),
+            batch: batch.into(),
+            agents: vec![AgentRuns {
+                agent: "BCQ".into(),
+                runs: vec![run(0, batch, batch_return), run(1, batch, batch_return)],
+                unreadable: vec![],
+            }],
+        };
+        let mut results = Results {
+            dir: PathBuf::new(),
+            spec: "s".into(),
+            scale: "quick".into(),
+            cells: vec![cell("final", 130.0), cell("random", 12.0)],
+            normalized: false,
+        };
+        let left_out = results.normalize(&|env| (env == "Hopper-v1").then_some(10.0));
+        assert!(results.normalized);
+        let r = &results.cells[0].agents[0].runs[0].record;
+        let means: Vec<f64> = r.eval_return.iter().map(|e| e.mean).collect();
+        assert_eq!(means, [0.0, 50.0]);
+        assert_eq!(r.eval_return[1].returns, [50.0]);
+        assert_eq!(r.batch_info[0].mean_episode_return, 100.0);
+        assert!(results.cells[1].agents[0].runs.is_empty());
+        assert_eq!(
+            left_out,
+            [0, 1].map(|seed| ("Hopper-v1".into(), "random".into(), "BCQ".into(), seed))
+        );
     }
 
     #[test]

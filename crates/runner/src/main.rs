@@ -66,9 +66,15 @@ enum Command {
     Plot {
         /// The results dir (results/<spec>/<scale>).
         dir: PathBuf,
-        /// The figure to write (.png or .svg; default: <dir>/figures/<spec>.png and .svg).
+        /// The figure to write (.png or .svg; default: <dir>/figures/<spec>.png and .svg,
+        /// or <spec>-normalized.png and .svg).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Returns as normalized scores, 100 · (R − lo)/(hi − lo), with the summary's lo
+        /// and hi: a dataset's ref_min_score and ref_max_score, or the random policy's
+        /// and the behavioural return.
+        #[arg(long)]
+        normalized: bool,
     },
     /// The simulated tasks: list them, describe one, or record a rollout.
     #[command(subcommand)]
@@ -152,7 +158,11 @@ fn main() -> ExitCode {
         Command::Run(args) => run_cmd::run(args),
         Command::Plan(args) => run_cmd::plan(args),
         Command::Inspect { path, csv } => run_cmd::inspect(&path, csv.as_deref()),
-        Command::Plot { dir, out } => run_cmd::plot(&dir, out.as_deref()),
+        Command::Plot {
+            dir,
+            out,
+            normalized,
+        } => run_cmd::plot(&dir, out.as_deref(), normalized),
         Command::Batch(BatchArgs {
             command: Some(cmd), ..
         }) => batch_cmd::run(cmd),

@@ -554,13 +554,32 @@ pub fn inspect(path: &Path, csv: Option<&Path>) -> Result<(), CliError> {
     Ok(())
 }
 
-/// `batchrl plot DIR [--out F]`. Logs that cannot be read are left out of
-/// the figure and named on stderr, as `inspect` lists them.
-pub fn plot(dir: &Path, out: Option<&Path>) -> Result<(), CliError> {
+/// `batchrl plot DIR [--out F] [--normalized]`. Logs that cannot be read
+/// are left out of the figure and named on stderr, as `inspect` lists them;
+/// with `--normalized`, so are runs without a score range.
+pub fn plot(dir: &Path, out: Option<&Path>, normalized: bool) -> Result<(), CliError> {
     let bad = |e: &dyn std::fmt::Display| CliError::BadInput(e.to_string());
-    let results = eval::load_results(dir).map_err(|e| bad(&e))?;
+    let mut results = eval::load_results(dir).map_err(|e| bad(&e))?;
+    if normalized {
+        let left_out = results.normalize(&|env| batch_gen::random_policy_return(env).ok());
+        for (env, batch, agent, seed) in left_out {
+            eprintln!(
+                "batchrl: warning: left out of the figure: {env} {batch} {agent} seed {seed} \
+                 has no score range (a random batch, or a behavioural return at or below \
+                 the random policy's)"
+            );
+        }
+    }
     let written = match out {
         Some(out) => vec![out.to_path_buf()],
+        None if normalized => eval::default_figure_paths(&results)
+            .iter()
+            .map(|p| {
+                let stem = p.file_stem().unwrap_or_default().to_string_lossy();
+                let ext = p.extension().unwrap_or_default().to_string_lossy();
+                p.with_file_name(format!("{stem}-normalized.{ext}"))
+            })
+            .collect(),
         None => eval::default_figure_paths(&results).to_vec(),
     };
     for f in &written {
