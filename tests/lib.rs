@@ -96,6 +96,19 @@ pub fn assert_ok(o: &Output, what: &str) {
     );
 }
 
+/// Panics unless `o` refused bad input: exit 2, one line on stderr that
+/// holds every one of `needles`, no panic. Returns the message.
+pub fn assert_refused(o: &Output, what: &str, needles: &[&str]) -> String {
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "{what}: one message: {err}");
+    assert!(!err.contains("panicked"), "{what}: {err}");
+    for needle in needles {
+        assert!(err.contains(needle), "{what}: no '{needle}' in: {err}");
+    }
+    err
+}
+
 /// Reads a finished run log.
 pub fn finished_log(path: &Path) -> RunRecord {
     let r = RunLogReader::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));

@@ -8,7 +8,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use e2e::{arg, assert_ok, batchrl, finished_log, python, python_script, temp_dir, text};
+use e2e::{
+    arg, assert_ok, assert_refused, batchrl, finished_log, python, python_script, temp_dir, text,
+};
 use serde_json::Value;
 
 /// `tests/python/d4rl_files.py ARGS`.
@@ -145,14 +147,8 @@ fn bad_d4rl_files_are_refused_naming_the_file_and_key() {
             "--cache",
             arg(&cache),
         ]);
-        let err = text(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{key}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{key}: one message: {err}");
         let named = format!("{}: {key}: ", file.display());
-        assert!(
-            err.contains(&named) && err.contains(says) && !err.contains("panicked"),
-            "{key}: {err}"
-        );
+        assert_refused(&o, key, &[&named, says]);
     }
     assert!(
         e2e::files_with_ext(&cache, "bin").is_empty(),

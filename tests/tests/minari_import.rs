@@ -10,7 +10,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use e2e::{arg, assert_ok, batchrl, finished_log, python, python_script, temp_dir, text};
+use e2e::{
+    arg, assert_ok, assert_refused, batchrl, finished_log, python, python_script, temp_dir, text,
+};
 use serde_json::Value;
 
 /// `tests/python/minari_datasets.py ARGS` with its datasets under `datasets`.
@@ -181,19 +183,8 @@ fn bad_datasets_are_refused_naming_the_file_and_key() {
             "--cache",
             arg(&cache),
         ]);
-        let err = text(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{defect}: {err}");
-        assert_eq!(
-            err.trim().lines().count(),
-            1,
-            "{defect}: one message: {err}"
-        );
-        let named = bad.join("data").join(file);
-        assert!(
-            err.contains(&named.display().to_string()) && err.contains(key) && err.contains(says),
-            "{defect}: {err}"
-        );
-        assert!(!err.contains("panicked"), "{defect}: {err}");
+        let named = bad.join("data").join(file).display().to_string();
+        assert_refused(&o, defect, &[&named, key, says]);
     }
     let arrow = make(&datasets, "hopper-arrow-bad-v0", "arrow", "qpos");
     let bad = dir.join("arrow-no-episode");

@@ -216,34 +216,16 @@ mod tests {
     const F: bool = false;
 
     #[test]
-    fn without_next_observations_timed_out_and_last_rows_are_dropped() {
+    fn timed_out_and_last_rows_are_dropped_unless_next_observations_are_recorded() {
         // Rows: 0 1 [2 terminal] 3 [4 timeout] 5 [6 terminal+timeout] 7 8 (last).
         let terminals = [F, F, T, F, F, F, T, F, F];
         let timeouts = [F, F, F, F, T, F, T, F, F];
-        assert_eq!(
-            spans(&terminals, &timeouts, false),
-            [
-                span(0, 3, true),
-                span(3, 1, false),
-                span(5, 1, false),
-                span(7, 1, false)
-            ]
-        );
-    }
-
-    #[test]
-    fn with_next_observations_every_row_is_kept() {
-        let terminals = [F, F, T, F, F, F, T, F, F];
-        let timeouts = [F, F, F, F, T, F, T, F, F];
-        assert_eq!(
-            spans(&terminals, &timeouts, true),
-            [
-                span(0, 3, true),
-                span(3, 2, false),
-                span(5, 2, false),
-                span(7, 2, false)
-            ]
-        );
+        let without = [(0, 3, true), (3, 1, false), (5, 1, false), (7, 1, false)];
+        let with = [(0, 3, true), (3, 2, false), (5, 2, false), (7, 2, false)];
+        for (next, want) in [(false, without), (true, with)] {
+            let want: Vec<Span> = want.iter().map(|&(a, n, t)| span(a, n, t)).collect();
+            assert_eq!(spans(&terminals, &timeouts, next), want, "next: {next}");
+        }
     }
 
     #[test]

@@ -181,13 +181,23 @@ impl Hdf5 {
         let values = ds
             .read_raw::<u8>()
             .map_err(|e| self.bad(key, e.to_string()))?;
+        self.zero_one(key, &values, "booleans")
+    }
+
+    /// `values` as flags, refusing the first that is neither 0 nor 1.
+    fn zero_one<T: Copy + Into<f64> + std::fmt::Display>(
+        &self,
+        key: &str,
+        values: &[T],
+        what: &str,
+    ) -> Result<Vec<bool>, ImportError> {
         values
             .iter()
             .enumerate()
-            .map(|(i, &v)| match v {
-                0 => Ok(false),
-                1 => Ok(true),
-                other => Err(self.bad(key, format!("{other} at row {i}; booleans are 0 or 1"))),
+            .map(|(i, &v)| match v.into() {
+                0.0 => Ok(false),
+                1.0 => Ok(true),
+                _ => Err(self.bad(key, format!("{v} at row {i}; {what} are 0 or 1"))),
             })
             .collect()
     }
@@ -203,15 +213,7 @@ impl Hdf5 {
             return self.flags(key, rows);
         }
         let (values, _) = self.floats(key, Some(rows), 0)?;
-        values
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| match v {
-                0.0 => Ok(false),
-                1.0 => Ok(true),
-                other => Err(self.bad(key, format!("{other} at row {i}; flags are 0 or 1"))),
-            })
-            .collect()
+        self.zero_one(key, &values, "flags")
     }
 
     /// Episode `i`, checked against `shape`.
