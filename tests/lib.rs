@@ -53,6 +53,19 @@ pub fn arg(path: &std::path::Path) -> &str {
     path.to_str().expect("a UTF-8 path")
 }
 
+/// `batchrl batch tests/specs/SPEC --scale smoke --cache CACHE`: a fixture's
+/// batches, one line per batch cell (its id and file).
+pub fn smoke_batches(spec: &str, cache: &Path) -> Output {
+    batchrl(&[
+        "batch",
+        arg(&spec_path(spec)),
+        "--scale",
+        "smoke",
+        "--cache",
+        arg(cache),
+    ])
+}
+
 /// The Python interpreter of the tests' pinned packages (tests/requirements.txt):
 /// `$BATCHRL_PYTHON`, which `make test` sets to the `.venv/` it installs.
 ///

@@ -12,7 +12,7 @@ use std::os::unix::fs::{FileTypeExt, symlink};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use e2e::{arg, batchrl, spec_path, temp_dir};
+use e2e::{arg, batchrl, temp_dir};
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
@@ -160,15 +160,7 @@ fn env_rollout_writes_through_devices_and_symlinks() {
 fn batch_export_writes_through_devices_and_symlinks() {
     let dir = temp_dir("export-outputs");
     let cache = dir.join("cache");
-    let spec = spec_path("smoke.toml");
-    let o = batchrl(&[
-        "batch",
-        arg(&spec),
-        "--scale",
-        "smoke",
-        "--cache",
-        arg(&cache),
-    ]);
+    let o = e2e::smoke_batches("smoke.toml", &cache);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let listing = text(&o.stdout);
     let batch = listing

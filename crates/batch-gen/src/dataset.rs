@@ -84,9 +84,12 @@ impl DatasetCell {
 }
 
 /// Where each part of our physics state lies: MuJoCo's `mjSTATE_TIME |
-/// QPOS | QVEL | ACT | WARMSTART` (mjenv's snapshot), in that order.
+/// QPOS | QVEL | ACT | WARMSTART` (mjenv's snapshot), in that order, or
+/// just qpos and qvel (Pendulum-v0's angle and angular velocity).
 struct StateLayout {
     size: usize,
+    /// Where qpos starts: 1 after MuJoCo's time, 0 without one.
+    at: usize,
     nq: usize,
     nv: usize,
     dt: f64,
@@ -94,7 +97,7 @@ struct StateLayout {
 
 impl StateLayout {
     /// The layout of `env`'s snapshots, checked against a reset state: its
-    /// qpos and qvel must lie right after the time.
+    /// qpos and qvel must lie right after the time, or be the whole state.
     fn of(env: &str) -> Result<StateLayout, ImportError> {
         let mut e = mjenv::make(env)?;
         e.reset(Some(0));
@@ -102,14 +105,21 @@ impl StateLayout {
         e.write_state(&mut state);
         let spec = e.spec();
         let (nq, nv) = (spec.nq, spec.nv);
-        let fits = state.len() > nq + nv
-            && state[1..1 + nq] == *e.qpos()
-            && state[1 + nq..1 + nq + nv] == *e.qvel();
-        if !fits {
+        let fits = |at: usize| {
+            state.len() >= at + nq + nv
+                && state[at..at + nq] == *e.qpos()
+                && state[at + nq..at + nq + nv] == *e.qvel()
+        };
+        let at = if state.len() > nq + nv && fits(1) {
+            1
+        } else if state.len() == nq + nv && fits(0) {
+            0
+        } else {
             return Err(ImportError::NoStateLayout { env: env.into() });
-        }
+        };
         Ok(StateLayout {
             size: state.len(),
+            at,
             nq,
             nv,
             dt: spec.dt,
@@ -123,9 +133,12 @@ impl StateLayout {
     /// the recorded ones).
     fn fill(&self, t: usize, qpos: &[f64], qvel: &[f64], out: &mut [f64]) {
         out.fill(0.0);
-        out[0] = t as f64 * self.dt;
-        out[1..1 + self.nq].copy_from_slice(qpos);
-        out[1 + self.nq..1 + self.nq + self.nv].copy_from_slice(qvel);
+        if self.at == 1 {
+            out[0] = t as f64 * self.dt;
+        }
+        let (q, v) = (self.at, self.at + self.nq);
+        out[q..v].copy_from_slice(qpos);
+        out[v..v + self.nv].copy_from_slice(qvel);
     }
 }
 

@@ -17,7 +17,8 @@
 //!
 //! Recorded datasets become batches too: [`DatasetSource`] reads a Minari
 //! dataset and [`Cache::import`] turns it into a batch named by the hash of
-//! its bytes ([`dataset`]).
+//! its bytes ([`dataset`]); [`minari_export`] writes a batch back out as a
+//! Minari dataset.
 
 mod buffer;
 pub mod dataset;
@@ -26,6 +27,7 @@ mod format;
 mod generate;
 pub mod minari;
 mod minari_arrow;
+pub mod minari_export;
 mod minari_hdf5;
 pub mod npz;
 pub mod output;

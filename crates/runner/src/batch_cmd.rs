@@ -1,9 +1,11 @@
-//! `batchrl batch info FILE | batch export FILE --npz OUT | batch import PATH`.
+//! `batchrl batch info FILE | batch export FILE --npz OUT | batch export FILE
+//! --minari DIR | batch import PATH`.
 
 use std::path::{Path, PathBuf};
 
+use batch_gen::minari_export::Format;
 use batch_gen::{BatchFile, Cache, DatasetSource};
-use clap::Subcommand;
+use clap::{Subcommand, ValueEnum};
 
 use crate::error::CliError;
 
@@ -14,13 +16,30 @@ pub enum BatchCommand {
         /// The batch file (`results/.batches/<hash>.bin`).
         file: PathBuf,
     },
-    /// Writes a batch as a NumPy .npz archive, one array per field.
+    /// Writes a batch as a NumPy .npz archive (one array per field) or as a
+    /// Minari dataset that `minari.load_dataset` (0.5) opens.
+    ///
+    /// --minari DIR writes DIR/data/metadata.json and the episodes (T + 1
+    /// observations, T actions, rewards, terminations, truncations; the
+    /// physics state as infos/qpos and infos/qvel). DIR must be new or empty;
+    /// put it at $MINARI_DATASETS_PATH/<id> for `minari.load_dataset(id)`.
+    #[command(group = clap::ArgGroup::new("to").required(true).args(["npz", "minari"]))]
     Export {
         /// The batch file.
         file: PathBuf,
-        /// The archive to write.
+        /// The .npz archive to write.
         #[arg(long)]
-        npz: PathBuf,
+        npz: Option<PathBuf>,
+        /// The Minari dataset directory to write.
+        #[arg(long)]
+        minari: Option<PathBuf>,
+        /// Minari's storage backend.
+        #[arg(long, value_enum, default_value_t = MinariFormat::Hdf5, requires = "minari")]
+        format: MinariFormat,
+        /// The dataset id in metadata.json (default: batchrl/<env>/<kind>-v0,
+        /// or an imported dataset's own).
+        #[arg(long, requires = "minari")]
+        id: Option<String>,
     },
     /// Imports a Minari dataset (HDF5 or Arrow backend) into the batch cache: prints
     /// the batch file's path and a one-line summary.
@@ -35,6 +54,15 @@ pub enum BatchCommand {
         #[arg(long)]
         cache: Option<PathBuf>,
     },
+}
+
+/// Minari's storage backends, as `--format` names them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MinariFormat {
+    /// main_data.hdf5, one group per episode.
+    Hdf5,
+    /// One directory of Arrow IPC files per episode.
+    Arrow,
 }
 
 fn open(file: &Path) -> Result<BatchFile, CliError> {
@@ -121,7 +149,38 @@ pub fn run(cmd: BatchCommand) -> Result<(), CliError> {
             );
             Ok(())
         }
-        BatchCommand::Export { file, npz } => {
+        BatchCommand::Export {
+            file,
+            minari: Some(dir),
+            format,
+            id,
+            ..
+        } => {
+            let batch = open(&file)?;
+            let format = match format {
+                MinariFormat::Hdf5 => Format::Hdf5,
+                MinariFormat::Arrow => Format::Arrow,
+            };
+            let done = batch_gen::minari_export::export(&batch, &dir, format, id.as_deref())?;
+            eprintln!(
+                "wrote {} transitions of {} to {} as Minari dataset {} ({}, {} episodes, \
+                 physics state: {})",
+                done.steps,
+                file.display(),
+                dir.display(),
+                done.dataset_id,
+                format.name(),
+                done.episodes,
+                if done.physics {
+                    "infos/qpos and infos/qvel"
+                } else {
+                    "none"
+                }
+            );
+            Ok(())
+        }
+        BatchCommand::Export { file, npz, .. } => {
+            let npz = npz.expect("clap requires --npz or --minari");
             let batch = open(&file)?;
             batch_gen::npz::export(&batch, &npz)?;
             eprintln!(

@@ -63,3 +63,15 @@ impl From<batch_gen::ImportError> for CliError {
         }
     }
 }
+
+impl From<batch_gen::minari_export::ExportError> for CliError {
+    /// A batch that is not a set of trajectories, a bad flag or a non-empty
+    /// target is bad input; a write that fails is a failure.
+    fn from(e: batch_gen::minari_export::ExportError) -> Self {
+        if e.is_bad_input() {
+            CliError::BadInput(e.to_string())
+        } else {
+            CliError::Failed(e.to_string())
+        }
+    }
+}
