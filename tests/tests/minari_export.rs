@@ -128,25 +128,26 @@ fn every_batch_type_opens_in_minari_with_its_arrays_in_both_backends() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A Hopper-v5 HDF5 dataset `id` of minari's DataCollector under
+/// `datasets` (`physics`: `qpos` or `none`), imported into `cache`: the batch.
+fn collected(datasets: &Path, id: &str, physics: &str, cache: &Path) -> PathBuf {
+    let o = py(
+        "minari_datasets.py",
+        datasets,
+        &["make", id, "hdf5", physics],
+    );
+    let source = PathBuf::from(text(&o.stdout).trim());
+    let o = batchrl(&["batch", "import", arg(&source), "--cache", arg(cache)]);
+    assert_ok(&o, "batch import");
+    PathBuf::from(text(&o.stdout).trim())
+}
+
 #[test]
 fn a_datacollector_dataset_imported_and_exported_gives_its_arrays_back() {
     let dir = temp_dir("minari-roundtrip");
     let originals = dir.join("originals");
-    let o = py(
-        "minari_datasets.py",
-        &originals,
-        &["make", "hopper-qpos-v0", "hdf5", "qpos"],
-    );
-    let source = PathBuf::from(text(&o.stdout).trim());
-    let o = batchrl(&[
-        "batch",
-        "import",
-        arg(&source),
-        "--cache",
-        arg(&dir.join("cache")),
-    ]);
-    assert_ok(&o, "batch import");
-    let batch = PathBuf::from(text(&o.stdout).trim());
+    let cache = dir.join("cache");
+    let batch = collected(&originals, "hopper-qpos-v0", "qpos", &cache);
     for format in ["hdf5", "arrow"] {
         let root = dir.join(format);
         // The default id of an imported dataset is its own.
@@ -171,6 +172,28 @@ fn a_datacollector_dataset_imported_and_exported_gives_its_arrays_back() {
         assert_eq!(c["data_format"], format, "{c}");
         assert!(c["episodes"].as_u64().unwrap() >= 5, "{c}");
     }
+
+    // Without a physics state in the source, the export has no infos.
+    let batch = collected(&originals, "hopper-plain-v0", "none", &cache);
+    let npz = dir.join("plain.npz");
+    assert_ok(&export(&batch, &["--npz", arg(&npz)]), "export --npz");
+    let root = dir.join("plain");
+    let o = export(&batch, &["--minari", arg(&root.join("hopper-plain-v0"))]);
+    assert_ok(&o, "export --minari");
+    assert!(
+        text(&o.stderr).contains("physics state: none"),
+        "{}",
+        text(&o.stderr)
+    );
+    let c = check(
+        &root,
+        &["batch", "hopper-plain-v0", arg(&npz), "Hopper-v5", "1"],
+    );
+    assert_eq!(c["physics_state"], false, "{c}");
+    assert_eq!(
+        c["ref_scores"], true,
+        "the source's reference scores are kept: {c}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -338,19 +338,13 @@ fn registration(env: &str) -> (&'static str, Option<f64>) {
 /// cannot make them.
 fn env_spec(spec: &mjenv::EnvSpec) -> String {
     let (entry_point, threshold) = registration(spec.name);
-    json!({
-        "id": spec.name,
-        "entry_point": entry_point,
-        "reward_threshold": threshold,
-        "nondeterministic": false,
-        "max_episode_steps": spec.max_steps,
-        "order_enforce": true,
-        "disable_env_checker": false,
-        "kwargs": {},
-        "additional_wrappers": [],
-        "vector_entry_point": null,
-    })
-    .to_string()
+    // Gymnasium's key order and `json.dumps` separators, as `to_json` writes them.
+    format!(
+        r#"{{"id": "{}", "entry_point": "{entry_point}", "reward_threshold": {}, "nondeterministic": false, "max_episode_steps": {}, "order_enforce": true, "disable_env_checker": false, "kwargs": {{}}, "additional_wrappers": [], "vector_entry_point": null}}"#,
+        spec.name,
+        threshold.map_or("null".into(), python_float),
+        spec.max_steps
+    )
 }
 
 /// A float as Python's `json.dump` writes it (`repr`, `Infinity`).
@@ -807,6 +801,19 @@ mod tests {
         for no in ["hopper", "hopper-vx", "/a-v0", "a//b-v0", "a b-v0", "-v0"] {
             assert!(check_id(no).is_err(), "{no}");
         }
+    }
+
+    #[test]
+    fn env_specs_are_gymnasiums_to_json() {
+        let spec = mjenv::make("Hopper-v5").unwrap().spec().clone();
+        assert_eq!(
+            env_spec(&spec),
+            r#"{"id": "Hopper-v5", "entry_point": "gymnasium.envs.mujoco.hopper_v5:HopperEnv", "reward_threshold": 3800.0, "nondeterministic": false, "max_episode_steps": 1000, "order_enforce": true, "disable_env_checker": false, "kwargs": {}, "additional_wrappers": [], "vector_entry_point": null}"#
+        );
+        let spec = mjenv::make("Walker2d-v1").unwrap().spec().clone();
+        let v: Value = serde_json::from_str(&env_spec(&spec)).unwrap();
+        assert_eq!(v["reward_threshold"], Value::Null);
+        assert_eq!(v["id"], "Walker2d-v1");
     }
 
     #[test]
