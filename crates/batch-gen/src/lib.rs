@@ -16,8 +16,9 @@
 //! the same one. [`BatchFile`] opens a batch, checking its checksum.
 //!
 //! Recorded datasets become batches too: [`DatasetSource`] reads a Minari
-//! dataset or a D4RL file and [`Cache::import`] turns it into a batch named by the hash of
-//! its bytes ([`dataset`]).
+//! dataset or a D4RL file and [`Cache::import`] turns it into a batch named
+//! by the hash of its bytes ([`dataset`]); [`minari_export`] writes a batch
+//! back out as a Minari dataset.
 
 mod buffer;
 mod d4rl;
@@ -27,6 +28,7 @@ mod format;
 mod generate;
 pub mod minari;
 mod minari_arrow;
+pub mod minari_export;
 mod minari_hdf5;
 pub mod npz;
 pub mod output;
