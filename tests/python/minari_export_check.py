@@ -108,6 +108,8 @@ def check_batch(dataset_id, npz_path, env, qpos_at):
         "algorithm_name": meta["algorithm_name"],
         "code_permalink": meta.get("code_permalink"),
         "ref_scores": "ref_min_score" in meta or "ref_max_score" in meta,
+        "ref_min_score": meta.get("ref_min_score"),
+        "ref_max_score": meta.get("ref_max_score"),
     }))
 
 

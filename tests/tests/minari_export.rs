@@ -75,7 +75,24 @@ fn every_batch_type_opens_in_minari_with_its_arrays_in_both_backends() {
             let c = check(&datasets, &["batch", &id, arg(&npz), "Hopper-v1", "1"]);
             assert_eq!(c["data_format"], format, "{c}");
             assert_eq!(c["physics_state"], true, "{c}");
-            assert_eq!(c["ref_scores"], false, "no reference score is made up: {c}");
+            // The references are those `batch info` names (the random
+            // policy's return and the batch's mean episode return where that
+            // is higher), none on a random batch: nothing is made up.
+            let info = batchrl(&["batch", "info", arg(batch)]);
+            let info = text(&info.stdout);
+            let refs = info
+                .lines()
+                .find_map(|l| l.strip_prefix("reference returns"))
+                .unwrap_or_else(|| panic!("{info}"))
+                .trim();
+            match (c["ref_min_score"].as_f64(), c["ref_max_score"].as_f64()) {
+                (Some(lo), Some(hi)) => {
+                    assert_eq!(refs, format!("{lo:.3} to {hi:.3}"), "{c}");
+                    assert!(info.contains(&format!("mean episode return  {hi:.3}")));
+                    assert!(hi > lo && kind != "random", "{c}");
+                }
+                _ => assert_eq!((refs, c["ref_scores"].as_bool()), ("none", Some(false))),
+            }
             assert!(c["algorithm_name"].as_str().unwrap().contains("batchrl"));
             assert!(
                 said.contains(&format!("{} transitions", c["steps"])),

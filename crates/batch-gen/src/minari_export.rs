@@ -500,16 +500,34 @@ fn metadata(
         )),
     );
     m.insert("minari_version".into(), json!(MINARI_VERSION));
-    // Reference scores only where known: those an imported dataset came with.
-    let source = &header.config["source"];
-    if let (Some(min), Some(max)) = (
-        source["ref_min_score"].as_f64(),
-        source["ref_max_score"].as_f64(),
-    ) {
+    if let Some((min, max)) = reference_scores(header) {
         m.insert("ref_max_score".into(), json!(max));
         m.insert("ref_min_score".into(), json!(min));
     }
     Ok(Value::Object(m).to_string())
+}
+
+/// A batch's reference returns `(ref_min_score, ref_max_score)`, where
+/// known: those an imported dataset came with, or for our own batches those
+/// their normalized scores use (docs/DATASETS.md), the uniform random
+/// policy's return ([`crate::random_policy_return`]) and the batch's mean
+/// episode return when it is the higher. A random batch's policy is the
+/// random one: none.
+pub fn reference_scores(header: &BatchHeader) -> Option<(f64, f64)> {
+    let source = &header.config["source"];
+    match (
+        source["ref_min_score"].as_f64(),
+        source["ref_max_score"].as_f64(),
+    ) {
+        (Some(min), Some(max)) => Some((min, max)),
+        _ if ["behavioral", "imitation", "imperfect"].contains(&header.kind.as_str()) => {
+            crate::random_policy_return(&header.env)
+                .ok()
+                .map(|min| (min, header.mean_episode_return))
+                .filter(|&(min, max)| max > min)
+        }
+        _ => None,
+    }
 }
 
 /// Megabytes under `dir`, rounded to 0.1 (`MinariStorage.get_size`).

@@ -102,6 +102,11 @@ pub fn run(cmd: BatchCommand) -> Result<(), CliError> {
             );
             println!("schedule             {} episode ends", h.schedule.len());
             println!("behavioral policy    {behavioral}");
+            // The normalized scores' 0 and 100 (docs/DATASETS.md).
+            match batch_gen::minari_export::reference_scores(h) {
+                Some((lo, hi)) => println!("reference returns    {lo:.3} to {hi:.3}"),
+                None => println!("reference returns    none"),
+            }
             println!(
                 "memory (in RAM)      {:.1} MB",
                 batch.buffer().memory_bytes() as f64 / 1e6
