@@ -122,6 +122,67 @@ pub fn assert_refused(o: &Output, what: &str, needles: &[&str]) -> String {
     err
 }
 
+/// Panics if the batch cache `cache` holds a batch: bad input writes none.
+pub fn assert_no_batches(cache: &Path) {
+    let written = files_with_ext(cache, "bin");
+    assert!(written.is_empty(), "a batch from bad input: {written:?}");
+}
+
+/// Writes `<dir>/<name>.toml`, a small BCQ spec over the dataset `batches`
+/// (TOML entries) with `seeds` seeds, evaluating every `every` of
+/// `2 · every` iterations, runs it into `<dir>/out` (cache `<dir>/cache`)
+/// and returns that results dir.
+pub fn run_dataset_spec(
+    dir: &Path,
+    name: &str,
+    batches: &[String],
+    seeds: u64,
+    every: u64,
+) -> PathBuf {
+    let spec = dir.join(format!("{name}.toml"));
+    let seeds: Vec<String> = (0..seeds).map(|s| s.to_string()).collect();
+    std::fs::write(
+        &spec,
+        format!(
+            r#"name = "{name}"
+batches = [{}]
+seeds = [{}]
+iterations = {}
+
+[[agents]]
+name = "BCQ"
+config = {{ vae_hidden = 32, batch_size = 32 }}
+
+[eval]
+every = {every}
+value_every = {every}
+loss_every = {every}
+episodes = 2
+mc_samples = 4
+value_samples = 8
+"#,
+            batches.join(", "),
+            seeds.join(", "),
+            2 * every
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let cache = dir.join("cache");
+    let o = batchrl(&[
+        "run",
+        arg(&spec),
+        "--out",
+        arg(&out),
+        "--cache",
+        arg(&cache),
+        "--jobs",
+        "2",
+    ]);
+    assert_ok(&o, &format!("run {}", spec.display()));
+    out
+}
+
 /// Reads a finished run log.
 pub fn finished_log(path: &Path) -> RunRecord {
     let r = RunLogReader::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));

@@ -150,10 +150,7 @@ fn bad_d4rl_files_are_refused_naming_the_file_and_key() {
         let named = format!("{}: {key}: ", file.display());
         assert_refused(&o, key, &[&named, says]);
     }
-    assert!(
-        e2e::files_with_ext(&cache, "bin").is_empty(),
-        "no batch is written from bad input"
-    );
+    e2e::assert_no_batches(&cache);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -163,40 +160,8 @@ fn a_spec_trains_on_a_d4rl_file_with_true_values() {
     let file = dir.join("hopper-random.hdf5");
     d4rl(&["make", arg(&file), "none", "qpos"]);
     let env = env();
-    let spec = dir.join("d4rl.toml");
-    std::fs::write(
-        &spec,
-        format!(
-            r#"name = "d4rl"
-batches = [{{ dataset = "hopper-random.hdf5", env = "{env}" }}]
-seeds = [0]
-iterations = 40
-
-[[agents]]
-name = "BCQ"
-config = {{ vae_hidden = 32, batch_size = 32 }}
-
-[eval]
-every = 20
-value_every = 20
-loss_every = 20
-episodes = 2
-mc_samples = 4
-value_samples = 8
-"#
-        ),
-    )
-    .unwrap();
-    let out = dir.join("out");
-    let o = batchrl(&[
-        "run",
-        arg(&spec),
-        "--out",
-        arg(&out),
-        "--cache",
-        arg(&dir.join("cache")),
-    ]);
-    assert_ok(&o, "run");
+    let entry = format!(r#"{{ dataset = "{}", env = "{env}" }}"#, arg(&file));
+    let out = e2e::run_dataset_spec(&dir, "d4rl", &[entry], 1, 20);
     // The batch's label is the file's stem.
     let log = finished_log(
         &out.join("runs")

@@ -208,10 +208,7 @@ fn bad_datasets_are_refused_naming_the_file_and_key() {
         err.contains(&format!("{}: 1: missing", named.display())),
         "{err}"
     );
-    assert!(
-        e2e::files_with_ext(&cache, "bin").is_empty(),
-        "no batch is written from bad input"
-    );
+    e2e::assert_no_batches(&cache);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -226,47 +223,14 @@ fn a_spec_trains_on_imported_datasets_and_skips_true_values_without_states() {
     } else {
         "Hopper-v1"
     };
-    let spec = dir.join("datasets.toml");
-    std::fs::write(
-        &spec,
+    let entries = [
+        format!(r#"{{ dataset = "{}", env = "{env}" }}"#, arg(&with_state)),
         format!(
-            r#"name = "datasets"
-batches = [
-  {{ dataset = "{}", env = "{env}" }},
-  {{ dataset = "{}", env = "{env}", name = "plain" }},
-]
-seeds = [0, 1]
-iterations = 60
-
-[[agents]]
-name = "BCQ"
-config = {{ vae_hidden = 32, batch_size = 32 }}
-
-[eval]
-every = 30
-value_every = 30
-loss_every = 30
-episodes = 2
-mc_samples = 4
-value_samples = 8
-"#,
-            arg(&with_state),
+            r#"{{ dataset = "{}", env = "{env}", name = "plain" }}"#,
             arg(&plain)
         ),
-    )
-    .unwrap();
-    let out = dir.join("out");
-    let o = batchrl(&[
-        "run",
-        arg(&spec),
-        "--out",
-        arg(&out),
-        "--cache",
-        arg(&dir.join("cache")),
-        "--jobs",
-        "2",
-    ]);
-    assert_ok(&o, "run");
+    ];
+    let out = e2e::run_dataset_spec(&dir, "datasets", &entries, 2, 30);
     for seed in [0, 1] {
         let log = |batch: &str| {
             finished_log(
