@@ -150,6 +150,18 @@ fn bad_datasets_are_refused_naming_the_file_and_key() {
     let datasets = dir.join("datasets");
     let cache = dir.join("cache");
     let good = make(&datasets, "hopper-good-v0", "hdf5", "qpos");
+    let import = |bad: &Path| {
+        let args = [
+            "batch",
+            "import",
+            arg(bad),
+            "--env",
+            "Hopper-v1",
+            "--cache",
+            arg(&cache),
+        ];
+        batchrl(&args)
+    };
     for (defect, file, key, says) in [
         ("no-metadata", "metadata.json", "metadata.json", "missing"),
         (
@@ -174,17 +186,8 @@ fn bad_datasets_are_refused_naming_the_file_and_key() {
     ] {
         let bad = dir.join(defect);
         minari(&datasets, &["corrupt", arg(&good), arg(&bad), defect]);
-        let o = batchrl(&[
-            "batch",
-            "import",
-            arg(&bad),
-            "--env",
-            "Hopper-v1",
-            "--cache",
-            arg(&cache),
-        ]);
         let named = bad.join("data").join(file).display().to_string();
-        assert_refused(&o, defect, &[&named, key, says]);
+        assert_refused(&import(&bad), defect, &[&named, key, says]);
     }
     let arrow = make(&datasets, "hopper-arrow-bad-v0", "arrow", "qpos");
     let bad = dir.join("arrow-no-episode");
@@ -192,22 +195,8 @@ fn bad_datasets_are_refused_naming_the_file_and_key() {
         &datasets,
         &["corrupt", arg(&arrow), arg(&bad), "arrow-no-episode"],
     );
-    let o = batchrl(&[
-        "batch",
-        "import",
-        arg(&bad),
-        "--env",
-        "Hopper-v1",
-        "--cache",
-        arg(&cache),
-    ]);
-    let err = text(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    let named = bad.join("data").join("1");
-    assert!(
-        err.contains(&format!("{}: 1: missing", named.display())),
-        "{err}"
-    );
+    let named = format!("{}: 1: missing", bad.join("data").join("1").display());
+    assert_refused(&import(&bad), "arrow-no-episode", &[&named]);
     e2e::assert_no_batches(&cache);
     std::fs::remove_dir_all(&dir).unwrap();
 }

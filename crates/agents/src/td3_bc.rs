@@ -392,17 +392,10 @@ mod tests {
     /// One state, terminal after one step, actions uniform on [−1, 1] and
     /// r(a) = scale·(1 − (a − 0.4)²); `n` iterations.
     fn bandit(config: Td3BcConfig, scale: f32, n: usize) -> (Td3Bc, Transitions) {
-        let dims = Dims {
-            state_dim: 2,
-            action_dim: 1,
-            max_action: 1.0,
-        };
-        let mut data = Transitions::new(2, 1);
-        let s = [0.3, -0.2];
-        for i in 0..201 {
+        let (dims, data) = testutil::one_state((0..201).map(|i| {
             let a = -1.0 + i as f32 / 100.0;
-            data.push(&s, &[a], scale * (1.0 - (a - 0.4) * (a - 0.4)), &s, false);
-        }
+            (a, scale * (1.0 - (a - 0.4) * (a - 0.4)))
+        }));
         let mut agent = Td3Bc::new(config, dims, 0).unwrap();
         for _ in 0..n {
             agent.train(&data);

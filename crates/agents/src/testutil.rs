@@ -11,10 +11,9 @@ pub const DIMS: Dims = Dims {
     max_action: 1.0,
 };
 
-/// The one-state bandit of the offline baselines' learning tests: dims
-/// (2, 1), the state [0.3, −0.2], terminal after one step; half the actions
-/// −0.5 with reward 0, half 0.5 with reward 1.
-pub fn two_armed() -> (Dims, Transitions) {
+/// A one-state bandit: dims (2, 1), the state [0.3, −0.2], terminal after
+/// one step, one transition per `(action, reward)` arm.
+pub fn one_state(arms: impl IntoIterator<Item = (f32, f32)>) -> (Dims, Transitions) {
     let dims = Dims {
         state_dim: 2,
         action_dim: 1,
@@ -22,11 +21,16 @@ pub fn two_armed() -> (Dims, Transitions) {
     };
     let mut data = Transitions::new(2, 1);
     let s = [0.3, -0.2];
-    for i in 0..100 {
-        let (a, r) = if i % 2 == 0 { (-0.5, 0.0) } else { (0.5, 1.0) };
+    for (a, r) in arms {
         data.push(&s, &[a], r, &s, false);
     }
     (dims, data)
+}
+
+/// The one-state bandit of the offline baselines' learning tests: half the
+/// 100 actions −0.5 with reward 0, half 0.5 with reward 1.
+pub fn two_armed() -> (Dims, Transitions) {
+    one_state((0..100).map(|i| if i % 2 == 0 { (-0.5, 0.0) } else { (0.5, 1.0) }))
 }
 
 /// Every parameter tensor of `net`, for bit-exact comparisons.

@@ -63,6 +63,22 @@ pub struct Physics {
     pub qvel: Vec<f64>,
 }
 
+impl Physics {
+    /// The state before each of `steps` steps from Minari's `infos/qpos`
+    /// and `infos/qvel` of `steps + 1` rows: row t is the state before step
+    /// t, the last the state after the final step, which is dropped.
+    pub(crate) fn before_steps(
+        mut qpos: Vec<f64>,
+        mut qvel: Vec<f64>,
+        steps: usize,
+        (nq, nv): (usize, usize),
+    ) -> Physics {
+        qpos.truncate(steps * nq);
+        qvel.truncate(steps * nv);
+        Physics { qpos, qvel }
+    }
+}
+
 /// What determines a dataset batch, and so its name: the task its
 /// transitions are replayed on and the source's bytes.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]

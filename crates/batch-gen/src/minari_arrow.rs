@@ -199,14 +199,11 @@ impl Arrow {
                         })
                         .collect()
                 };
-                let (mut qpos, n) = floats(&path, &key("infos/qpos"), &field("qpos")?, nq)?;
+                let (qpos, n) = floats(&path, &key("infos/qpos"), &field("qpos")?, nq)?;
                 same_rows("infos/qpos", n)?;
-                let (mut qvel, n) = floats(&path, &key("infos/qvel"), &field("qvel")?, nv)?;
+                let (qvel, n) = floats(&path, &key("infos/qvel"), &field("qvel")?, nv)?;
                 same_rows("infos/qvel", n)?;
-                // Row t is the state before step t; the last is after the final step.
-                qpos.truncate(steps * nq);
-                qvel.truncate(steps * nv);
-                Some(Physics { qpos, qvel })
+                Some(Physics::before_steps(qpos, qvel, steps, (nq, nv)))
             }
         };
         Ok(Episode {

@@ -248,12 +248,9 @@ impl Hdf5 {
         let physics = match shape.physics {
             None => None,
             Some((nq, nv)) => {
-                let (mut qpos, _) = self.floats(&format!("{g}/infos/qpos"), Some(steps + 1), nq)?;
-                let (mut qvel, _) = self.floats(&format!("{g}/infos/qvel"), Some(steps + 1), nv)?;
-                // Row t is the state before step t; the last is after the final step.
-                qpos.truncate(steps * nq);
-                qvel.truncate(steps * nv);
-                Some(Physics { qpos, qvel })
+                let (qpos, _) = self.floats(&format!("{g}/infos/qpos"), Some(steps + 1), nq)?;
+                let (qvel, _) = self.floats(&format!("{g}/infos/qvel"), Some(steps + 1), nv)?;
+                Some(Physics::before_steps(qpos, qvel, steps, (nq, nv)))
             }
         };
         Ok(Episode {
