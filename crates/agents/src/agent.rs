@@ -63,6 +63,13 @@ pub trait Sampler {
     /// The state s of transition `i < len()`, for statistics over the batch
     /// (TD3+BC's state normalisation).
     fn state(&self, i: usize) -> &[f32];
+    /// The next state s' of transition `i < len()` (for telling where
+    /// trajectories end: IQL's return range).
+    fn next_state(&self, i: usize) -> &[f32];
+    /// The reward r of transition `i < len()`.
+    fn reward(&self, i: usize) -> f32;
+    /// Whether transition `i < len()` bootstraps (false at a true terminal).
+    fn not_done(&self, i: usize) -> bool;
 }
 
 /// Draws `n` indices uniform in `[0, len)` with replacement (as the
@@ -200,6 +207,18 @@ impl Sampler for Transitions {
 
     fn state(&self, i: usize) -> &[f32] {
         &self.state[i * self.state_dim..(i + 1) * self.state_dim]
+    }
+
+    fn next_state(&self, i: usize) -> &[f32] {
+        &self.next_state[i * self.state_dim..(i + 1) * self.state_dim]
+    }
+
+    fn reward(&self, i: usize) -> f32 {
+        self.reward[i]
+    }
+
+    fn not_done(&self, i: usize) -> bool {
+        self.not_done[i] != 0.0
     }
 
     fn sample(&self, n: usize, rng: &mut AgentRng, batch: &mut MiniBatch) {

@@ -1,6 +1,6 @@
 //! Conservative Q-Learning (CQL; Kumar, Zhou, Tucker & Levine, NeurIPS
 //! 2020), the SAC-based CQL(H) for continuous actions as the authors'
-//! code (`aviralkumar2907/CQL`, `rlkit/torch/sac/cql.py`, `min_q_version
+//! code (`aviralkumar2907/CQL`, `d4rl/rlkit/torch/sac/cql.py`, `min_q_version
 //! 3`) and CORL's `cql.py` run it: SAC (Haarnoja et al. 2018) with a
 //! tanh-squashed Gaussian policy and a learnt entropy temperature, whose
 //! twin critics also minimise
@@ -41,8 +41,10 @@ pub struct CqlConfig {
     pub cql_alpha: f64,
     /// The Lagrange variant (§3.2's CQL with a threshold τ): with a value
     /// τ, the penalty's weight is α′·α with α′ ≥ 0 tuned by dual gradient
-    /// ascent on `α′(penalty − τ)` (the authors' `lagrange_thresh`, 10 in
-    /// their AntMaze runs); unset (the default), α alone.
+    /// ascent on `α′·α·(penalty − τ)`, as CORL's `cql.py` does it (the
+    /// authors' `cql.py` ascends `α′·(α·penalty − τ)`, so their τ is α
+    /// times ours; their AntMaze runs use τ = 5 with α = 5); unset (the
+    /// default), α alone.
     pub lagrange_threshold: Option<f64>,
     /// n: actions per state from each proposal in the log-sum-exp (10, `num_random`).
     pub n_actions: usize,

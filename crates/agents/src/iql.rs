@@ -7,9 +7,13 @@
 //! the order of the three updates are the authors' code
 //! (`ikostrikov/implicit_q_learning`, `learner.py`, `configs/mujoco_config.py`).
 //!
-//! The authors scale D4RL locomotion rewards by 1000 / (max − min episode
-//! return); batchrl does not, so that Q stays comparable with the Monte
-//! Carlo true values the paper's protocol logs.
+//! The authors scale D4RL locomotion rewards by c = 1000 / (max − min
+//! trajectory return) (`train_offline.py`, `normalize`), so their β = 3
+//! weighs advantages in those units. batchrl applies c where it matters,
+//! in eq. 7's weights `exp(β·c·(Q − V))`, and keeps the rewards, Q and V
+//! in the batch's own units, so that the value estimate stays comparable
+//! with the Monte Carlo true values the paper's protocol logs
+//! ([`IqlConfig::normalize_rewards`]).
 
 use nn::{Activation, Adam, AdamConfig, Checkpoint, Matrix};
 use serde::{Deserialize, Serialize};
@@ -20,6 +24,7 @@ use crate::agent::{
 };
 use crate::bcq::common_checks;
 use crate::nets::{ParamVector, Trained, check_hidden, check_lr, mlp, twin_min};
+use crate::return_range::ReturnRange;
 
 const NAME: &str = "IQL";
 
@@ -52,6 +57,15 @@ pub struct IqlConfig {
     pub beta: f64,
     /// The weights are clipped at this value (100, the authors' code).
     pub max_weight: f64,
+    /// Whether β weighs advantages in the units of the authors' D4RL
+    /// locomotion rewards, `r · c` with c = 1000 / (max − min trajectory
+    /// return) over the batch (`train_offline.py`, `normalize`; on a
+    /// concurrent batch, over what the buffer holds so far): the weights
+    /// are then `exp(β·c·(Q − V))`, as the authors' scaled rewards make
+    /// them, while the rewards, Q and V keep the batch's units (true, as
+    /// the paper's locomotion runs). False: `exp(β·(Q − V))` on the raw
+    /// rewards.
+    pub normalize_rewards: bool,
     /// The policy's parameterisation (Gaussian, as the authors').
     pub policy: IqlPolicy,
     /// T: the actor's learning rate follows `lr·½(1 + cos(π·t/T))` over
@@ -83,6 +97,7 @@ impl Default for IqlConfig {
             expectile: 0.7,
             beta: 3.0,
             max_weight: 100.0,
+            normalize_rewards: true,
             policy: IqlPolicy::Gaussian,
             actor_lr_decay_steps: None,
             gamma: 0.99,
@@ -169,6 +184,7 @@ pub struct Iql {
     critic1: Trained,
     critic2: Trained,
     value: Trained,
+    returns: ReturnRange,
     rng: AgentRng,
     iterations: u64,
     batch: MiniBatch,
@@ -214,6 +230,7 @@ impl Iql {
             critic1: Trained::new(critic1, config.critic_lr, 0.0, true),
             critic2: Trained::new(critic2, config.critic_lr, 0.0, true),
             value: Trained::new(value, config.value_lr, 0.0, false),
+            returns: ReturnRange::default(),
             config,
             dims,
             seed,
@@ -253,12 +270,17 @@ impl Iql {
     }
 
     /// Eq. 7: one step of advantage-weighted regression with the weights
-    /// `min(exp(β(Q̂(s, a) − V(s))), max_weight)` from the V just updated;
-    /// returns the loss.
+    /// `min(exp(β·c·(Q̂(s, a) − V(s))), max_weight)` from the V just
+    /// updated, c the reward scale (1 unless normalised); returns the loss.
     fn actor_step(&mut self) -> f64 {
         let v = self.value.net.forward(&[&self.batch.state]);
         self.weight.clear();
-        let (beta, max_weight) = (self.config.beta, self.config.max_weight);
+        let scale = if self.config.normalize_rewards {
+            self.returns.scale()
+        } else {
+            1.0
+        };
+        let (beta, max_weight) = (self.config.beta * scale, self.config.max_weight);
         let pairs = self.q.iter().zip(v.as_slice());
         self.weight
             .extend(pairs.map(|(&q, &v)| libm::exp(beta * (q - f64::from(v))).min(max_weight)));
@@ -353,6 +375,9 @@ impl Agent for Iql {
     }
 
     fn train(&mut self, sampler: &dyn Sampler) -> &Losses {
+        if self.config.normalize_rewards {
+            self.returns.update(sampler);
+        }
         sampler.sample(self.config.batch_size, &mut self.rng, &mut self.batch);
         // The authors' order: V from the target critics, then the actor and
         // the critics from the new V, then the critics' targets.
@@ -378,7 +403,7 @@ impl Agent for Iql {
         self.actor.net.forward(&[obs])
     }
 
-    /// min(Q₁, Q₂)(s, a): the Q the policy is extracted with (not V).
+    /// min(Q₁, Q₂)(s, a) of the online critics (not V).
     fn value(&mut self, state: &Matrix<f32>, action: &Matrix<f32>) -> Option<&Matrix<f32>> {
         let (c1, c2) = (&mut self.critic1.net, &mut self.critic2.net);
         Some(twin_min(c1, c2, state, action, &mut self.q1))
@@ -422,6 +447,8 @@ impl Agent for Iql {
         self.critic1.load(ckpt, "critic1")?;
         self.critic2.load(ckpt, "critic2")?;
         self.value.load(ckpt, "value")?;
+        // Recounted from the sampler at the next step: the same bits.
+        self.returns = ReturnRange::default();
         (self.rng, self.iterations) = (rng, iterations);
         Ok(())
     }
@@ -488,11 +515,12 @@ mod tests {
         }
     }
 
-    /// [`testutil::two_armed`], `n` iterations.
+    /// [`testutil::two_armed`], `n` iterations, β on the raw rewards.
     fn two_armed(policy: IqlPolicy, n: usize) -> Iql {
         let (dims, data) = testutil::two_armed();
         let config = IqlConfig {
             policy,
+            normalize_rewards: false,
             hidden: vec![64, 64],
             actor_lr_decay_steps: None,
             // Adam moves log σ by about lr per step: 1e-3 lets it reach
@@ -539,6 +567,30 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn normalised_rewards_scale_beta_by_1000_over_the_return_range() {
+        // The bandit's trajectories are single steps with returns 0 and 1:
+        // c = 1000, so β = 0.003 on normalised rewards is β = 3 on raw ones,
+        // bit for bit, and nothing else changes.
+        let (dims, data) = testutil::two_armed();
+        let run = |normalize_rewards, beta| {
+            let config = IqlConfig {
+                normalize_rewards,
+                beta,
+                hidden: vec![16, 16],
+                ..IqlConfig::default()
+            };
+            let mut agent = Iql::new(config, dims, 3).unwrap();
+            let losses = testutil::losses(&mut agent, &data, 30);
+            let nets = [&agent.actor.net, &agent.critic1.net, &agent.value.net];
+            let params: Vec<_> = nets.into_iter().map(testutil::params).collect();
+            (losses, params, agent.log_std.value.clone())
+        };
+        let normalised = run(true, 0.003);
+        assert_eq!(normalised, run(false, 0.003 * 1000.0));
+        assert_ne!(normalised, run(false, 0.003));
     }
 
     #[test]

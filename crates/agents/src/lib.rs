@@ -26,6 +26,7 @@ mod ensemble;
 mod iql;
 mod nets;
 mod registry;
+mod return_range;
 mod state_norm;
 pub mod tabular;
 mod td3_bc;

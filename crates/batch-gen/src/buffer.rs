@@ -243,6 +243,18 @@ impl Sampler for ReplayBuffer {
     fn state(&self, i: usize) -> &[f32] {
         self.obs(i)
     }
+
+    fn next_state(&self, i: usize) -> &[f32] {
+        self.next_obs(i)
+    }
+
+    fn reward(&self, i: usize) -> f32 {
+        ReplayBuffer::reward(self, i)
+    }
+
+    fn not_done(&self, i: usize) -> bool {
+        ReplayBuffer::not_done(self, i)
+    }
 }
 
 /// The first `n` transitions of a [`ReplayBuffer`].
@@ -270,8 +282,29 @@ impl Sampler for Prefix<'_> {
     }
 
     fn state(&self, i: usize) -> &[f32] {
-        assert!(i < self.n, "transition {i} beyond the first {}", self.n);
+        self.check(i);
         self.buffer.obs(i)
+    }
+
+    fn next_state(&self, i: usize) -> &[f32] {
+        self.check(i);
+        self.buffer.next_obs(i)
+    }
+
+    fn reward(&self, i: usize) -> f32 {
+        self.check(i);
+        self.buffer.reward(i)
+    }
+
+    fn not_done(&self, i: usize) -> bool {
+        self.check(i);
+        self.buffer.not_done(i)
+    }
+}
+
+impl Prefix<'_> {
+    fn check(&self, i: usize) {
+        assert!(i < self.n, "transition {i} beyond the first {}", self.n);
     }
 }
 

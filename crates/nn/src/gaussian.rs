@@ -17,8 +17,9 @@
 
 use crate::{Float, Matrix};
 
-/// log σ is clamped to this range before use, as in SAC's and CQL's code
-/// (`LOG_STD_MIN = −20`, `LOG_STD_MAX = 2`); a clamped entry passes no gradient.
+/// log σ is clamped to this range before use, as in SAC's code and CORL's
+/// CQL (`LOG_STD_MIN = −20`, `LOG_STD_MAX = 2`; the CQL authors' rlkit
+/// clamps at −5 below); a clamped entry passes no gradient.
 pub const LOG_STD_MIN: f64 = -20.0;
 /// See [`LOG_STD_MIN`].
 pub const LOG_STD_MAX: f64 = 2.0;
