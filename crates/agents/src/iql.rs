@@ -38,8 +38,9 @@ pub const IQL_LOG_STD_MAX: f32 = 2.0;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum IqlPolicy {
-    /// N(μ(s), diag σ²) with a state-independent, learnt log σ (the
-    /// authors'); it acts with μ(s). The loss is `−mean w·log π(a|s)`.
+    /// N(μ(s), diag (mσ)²) with a state-independent, learnt log σ, σ in
+    /// units of the action bound m (the authors', whose actions lie in
+    /// [−1, 1]); it acts with μ(s). The loss is `−mean w·log π(a|s)`.
     Gaussian,
     /// π(s) alone, the loss `mean w·‖π(s) − a‖²` (CORL's
     /// `DeterministicPolicy`).
@@ -300,15 +301,17 @@ impl Iql {
                     .collect();
                 let mut grad_log_std = vec![0.0f64; dim];
                 let mut loss = 0.0;
-                let half_log_2pi = 0.5 * libm::log(2.0 * std::f64::consts::PI);
+                // σ is in units of the action bound (the authors' actions
+                // lie in [−1, 1]): the density of a is N(a; μ, (mσ)²).
+                let m = self.dims.max_action;
+                let log_norm = 0.5 * libm::log(2.0 * std::f64::consts::PI) + libm::log(m);
                 for i in 0..n {
                     let w = self.weight[i] / n as f64;
                     for j in 0..dim {
-                        let z = (f64::from(a.get(i, j)) - f64::from(mu.get(i, j)))
-                            / libm::exp(log_std[j]);
-                        // −w·log N(a; μ, σ) and its gradients.
-                        loss += w * (0.5 * z * z + log_std[j] + half_log_2pi);
-                        let sigma = libm::exp(log_std[j]);
+                        let sigma = libm::exp(log_std[j]) * m;
+                        let z = (f64::from(a.get(i, j)) - f64::from(mu.get(i, j))) / sigma;
+                        // −w·log N(a; μ, (mσ)²) and its gradients.
+                        loss += w * (0.5 * z * z + log_std[j] + log_norm);
                         self.grad.set(i, j, (-w * z / sigma) as f32);
                         grad_log_std[j] += w * (1.0 - z * z);
                     }
@@ -515,9 +518,15 @@ mod tests {
         }
     }
 
-    /// [`testutil::two_armed`], `n` iterations, β on the raw rewards.
-    fn two_armed(policy: IqlPolicy, n: usize) -> Iql {
-        let (dims, data) = testutil::two_armed();
+    /// [`testutil::two_armed`] with its actions and bound times `m`, `n`
+    /// iterations, β on the raw rewards.
+    fn two_armed(policy: IqlPolicy, n: usize, m: f32) -> Iql {
+        let arms = (0..100).map(|i| if i % 2 == 0 { (-0.5, 0.0) } else { (0.5, 1.0) });
+        let (dims, data) = testutil::one_state(arms.map(|(a, r)| (a * m, r)));
+        let dims = Dims {
+            max_action: f64::from(m),
+            ..dims
+        };
         let config = IqlConfig {
             policy,
             normalize_rewards: false,
@@ -541,21 +550,28 @@ mod tests {
         // of {0, 1}, 0.7(1 − V) = 0.3V, V = 0.7. The weights are e^{3·0.3}
         // and e^{−3·0.7}; both policies regress on their weighted mean of
         // the actions, 0.5·(e^0.9 − e^−2.1)/(e^0.9 + e^−2.1) = 0.4527, and
-        // the Gaussian's σ² on their weighted variance.
+        // the Gaussian's σ² on their weighted variance. With the actions
+        // and their bound doubled, π doubles and σ, in units of the bound,
+        // stays.
         let (w1, w0) = (0.9f64.exp(), (-2.1f64).exp());
         let mean = 0.5 * (w1 - w0) / (w1 + w0);
         let var = (w1 * (0.5 - mean).powi(2) + w0 * (-0.5 - mean).powi(2)) / (w1 + w0);
         let s = Matrix::from_vec(1, 2, vec![0.3, -0.2]).unwrap();
-        for policy in [IqlPolicy::Gaussian, IqlPolicy::Deterministic] {
-            let mut agent = two_armed(policy, 3000);
+        let cases = [
+            (IqlPolicy::Gaussian, 1.0),
+            (IqlPolicy::Deterministic, 1.0),
+            (IqlPolicy::Gaussian, 2.0),
+        ];
+        for (policy, m) in cases {
+            let mut agent = two_armed(policy, 3000, m);
             let v = f64::from(agent.value.net.forward(&[&s]).get(0, 0));
-            assert!((v - 0.7).abs() < 0.02, "{policy:?}: V = {v}");
-            let pi = f64::from(agent.act(&s).get(0, 0));
+            assert!((v - 0.7).abs() < 0.02, "{policy:?}, m {m}: V = {v}");
+            let pi = f64::from(agent.act(&s).get(0, 0) / m);
             assert!(
                 (pi - mean).abs() < 0.02,
-                "{policy:?}: π = {pi}, want {mean:.4}"
+                "{policy:?}, m {m}: π/m = {pi}, want {mean:.4}"
             );
-            let actions = Matrix::from_vec(2, 1, vec![-0.5, 0.5]).unwrap();
+            let actions = Matrix::from_vec(2, 1, vec![-0.5 * m, 0.5 * m]).unwrap();
             let states = Matrix::from_fn(2, 2, |_, j| [0.3, -0.2][j]);
             let q = agent.value(&states, &actions).unwrap().clone();
             assert!(q.get(0, 0).abs() < 0.05 && (q.get(1, 0) - 1.0).abs() < 0.05);
@@ -563,7 +579,7 @@ mod tests {
                 let sigma2 = (2.0 * f64::from(agent.log_std.value[0])).exp();
                 assert!(
                     (sigma2 - var).abs() < 0.05 * var,
-                    "σ² = {sigma2}, want {var:.4}"
+                    "m {m}: σ² = {sigma2}, want {var:.4}"
                 );
             }
         }
