@@ -15,7 +15,9 @@
 //!
 //! Every loss of an iteration is computed from the networks as they were
 //! at its start, as CORL does: the temperature, the policy, then the
-//! critics are stepped.
+//! critics are stepped. The policy climbs Q from the first step, as
+//! CORL's `bc_steps = 0`; the authors' `policy_eval_start` (40 000 steps
+//! of behavioural cloning first) is not offered.
 
 use detmath::StandardNormal;
 use nn::{Activation, Adam, AdamConfig, Checkpoint, Matrix, SquashedGaussian};
