@@ -15,9 +15,9 @@
 //!
 //! Every loss of an iteration is computed from the networks as they were
 //! at its start, as CORL does: the temperature, the policy, then the
-//! critics are stepped. The policy climbs Q from the first step, as
-//! CORL's `bc_steps = 0`; the authors' `policy_eval_start` (40 000 steps
-//! of behavioural cloning first) is not offered.
+//! critics are stepped. By default the policy climbs Q from the first
+//! step, as CORL's; `bc_steps` gives the authors' warm-up, which first
+//! clones the batch's actions.
 
 use detmath::StandardNormal;
 use nn::{Activation, Adam, AdamConfig, Checkpoint, Matrix, SquashedGaussian};
@@ -72,6 +72,12 @@ pub struct CqlConfig {
     pub critic_lr: f64,
     /// Hidden widths of the policy and of each critic (`[256, 256, 256]`).
     pub hidden: Vec<usize>,
+    /// For its first this many steps the policy clones the batch's
+    /// actions, `mean(α log π(ã|s) − log π(a|s))`, instead of climbing Q
+    /// (the authors' `policy_eval_start`, 40 000 in their code); unset (the
+    /// default), it climbs Q from the first step, as CORL's `bc_steps = 0`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bc_steps: Option<u64>,
 }
 
 impl Default for CqlConfig {
@@ -89,6 +95,7 @@ impl Default for CqlConfig {
             policy_lr: 1e-4,
             critic_lr: 3e-4,
             hidden: vec![256, 256, 256],
+            bc_steps: None,
         }
     }
 }
@@ -253,6 +260,8 @@ pub struct Cql {
     dq_da: Matrix<f32>,
     grad_mu: Matrix<f32>,
     grad_log_std: Matrix<f32>,
+    clone_mu: Matrix<f32>,
+    clone_log_std: Matrix<f32>,
     actor_grad: Matrix<f32>,
     obs_out: Matrix<f32>,
     losses: Vec<(&'static str, f64)>,
@@ -316,6 +325,8 @@ impl Cql {
             dq_da: Matrix::default(),
             grad_mu: Matrix::default(),
             grad_log_std: Matrix::default(),
+            clone_mu: Matrix::default(),
+            clone_log_std: Matrix::default(),
             actor_grad: Matrix::default(),
             obs_out: Matrix::default(),
             losses: Vec::with_capacity(4),
@@ -405,7 +416,55 @@ impl Cql {
             &mut self.grad_mu,
             &mut self.grad_log_std,
         );
-        let dims = self.dims.action_dim;
+        self.learn_policy();
+        loss / b as f64
+    }
+
+    /// The authors' warm-up (`policy_eval_start`): one step on
+    /// `mean(α log π(ã|s) − log π(a|s))`, a the batch's actions; returns
+    /// the loss.
+    fn cloning_step(&mut self, alpha: f64) -> f64 {
+        let b = self.batch.len();
+        self.dq_da.resize(b, self.dims.action_dim);
+        self.dq_da.as_mut_slice().fill(0.0);
+        let grad_log_prob = vec![alpha / b as f64; b];
+        let head = &self.policy.head;
+        head.backward(
+            &self.dq_da,
+            &grad_log_prob,
+            &mut self.grad_mu,
+            &mut self.grad_log_std,
+        );
+        let log_likelihood = nn::log_likelihood(
+            &self.policy.mu,
+            &self.policy.log_std,
+            &self.batch.action,
+            self.dims.max_action,
+            &mut self.clone_mu,
+            &mut self.clone_log_std,
+        );
+        for (g, &d) in [
+            (&mut self.grad_mu, &self.clone_mu),
+            (&mut self.grad_log_std, &self.clone_log_std),
+        ]
+        .into_iter()
+        .flat_map(|(g, d)| g.as_mut_slice().iter_mut().zip(d.as_slice()))
+        {
+            *g -= d / b as f32;
+        }
+        let loss: f64 = head
+            .log_prob
+            .iter()
+            .zip(&log_likelihood)
+            .map(|(lp, ll)| alpha * lp - ll)
+            .sum();
+        self.learn_policy();
+        loss / b as f64
+    }
+
+    /// Steps the policy on the gradients in `grad_mu` and `grad_log_std`.
+    fn learn_policy(&mut self) {
+        let (b, dims) = (self.grad_mu.rows(), self.dims.action_dim);
         self.actor_grad.resize(b, 2 * dims);
         for i in 0..b {
             let row = self.actor_grad.row_mut(i);
@@ -414,7 +473,6 @@ impl Cql {
         }
         // The policy's forward on s was the actor's last one.
         self.actor.learn(&self.actor_grad);
-        loss / b as f64
     }
 
     /// Both critics' steps on `MSE(Q(s, a), y) + α′α·penalty` over the
@@ -542,7 +600,11 @@ impl Agent for Cql {
         let out = self.actor.net.forward(&[&self.batch.state]);
         self.policy.sample(out, max, &mut self.rng);
         let alpha_loss = self.temperature_step();
-        let policy_loss = self.policy_step(alpha);
+        let policy_loss = if self.iterations < self.config.bc_steps.unwrap_or(0) {
+            self.cloning_step(alpha)
+        } else {
+            self.policy_step(alpha)
+        };
 
         // The critics: TD error and the conservative penalty.
         let (critic_loss, penalties) = self.critic_steps(weight);
@@ -751,6 +813,33 @@ mod tests {
     }
 
     #[test]
+    fn the_warm_up_clones_the_batch_by_maximum_likelihood() {
+        // With α_H = 0 the warm-up maximises the likelihood of the bandit's
+        // actions ±0.5 alone. In u = atanh(a) they are ±atanh(0.5), equally
+        // often: the Gaussian's maximum-likelihood μ is 0 and σ atanh(0.5).
+        let (dims, data) = testutil::two_armed();
+        let config = CqlConfig {
+            entropy_alpha: Some(0.0),
+            bc_steps: Some(2000),
+            // The critics do not enter the warm-up: as small as they go.
+            n_actions: 1,
+            hidden: vec![32, 32],
+            policy_lr: 1e-3,
+            ..CqlConfig::default()
+        };
+        let mut agent = Cql::new(config, dims, 0).unwrap();
+        for _ in 0..2000 {
+            agent.train(&data);
+        }
+        let s = Matrix::from_vec(1, 2, vec![0.3, -0.2]).unwrap();
+        let out = agent.actor.net.forward(&[&s]);
+        let (mu, sigma) = (out.get(0, 0), out.get(0, 1).exp());
+        assert!(mu.abs() < 0.03, "μ = {mu}");
+        let want = 0.5f32.atanh();
+        assert!((sigma - want).abs() < 0.03, "σ = {sigma}, want {want}");
+    }
+
+    #[test]
     fn the_temperature_follows_the_entropy_target() {
         // A policy with more entropy than −dim(A) lowers α_H, one with less raises it.
         let mut agent = Cql::new(
@@ -775,9 +864,12 @@ mod tests {
     #[test]
     fn deterministic_and_resumable() {
         let other = crate::Iql::new(crate::IqlConfig::default(), DIMS, 0).unwrap();
-        for lagrange_threshold in [None, Some(1.0)] {
+        // The warm-up ends after the checkpoint: the restored iteration
+        // count decides when.
+        for (lagrange_threshold, bc_steps) in [(None, None), (Some(1.0), Some(70))] {
             let config = CqlConfig {
                 lagrange_threshold,
+                bc_steps,
                 hidden: vec![32, 32],
                 batch_size: 32,
                 ..CqlConfig::default()
@@ -805,6 +897,11 @@ mod tests {
             (c.gamma, c.tau, c.hidden.as_slice()),
             (0.99, 0.005, &[256, 256, 256][..])
         );
+        // No warm-up, and none written out: the configs of runs made before
+        // the setting existed are still the default's.
+        assert_eq!(c.bc_steps, None);
+        let json = serde_json::to_value(&c).unwrap();
+        assert!(json.get("bc_steps").is_none(), "{json}");
         let e = Cql::new(CqlConfig { n_actions: 0, ..c }, DIMS, 0)
             .err()
             .unwrap()

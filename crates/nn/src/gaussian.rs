@@ -145,6 +145,64 @@ impl<T: Float> SquashedGaussian<T> {
     }
 }
 
+/// `1 ± x` is held at least this far from 0 in [`log_likelihood`]'s
+/// atanh (rlkit's `atanh`, which the CQL authors' `log_prob` of batch
+/// actions uses).
+pub const ATANH_EPS: f64 = 1e-6;
+
+/// log π(a|s) of given actions `action` (rows × actions, in [−m, m]) under
+/// the squashed Gaussians of means `mu` and log standard deviations
+/// `log_std` (clamped as in [`SquashedGaussian::sample`]), per row, and its
+/// gradients with respect to μ and log σ (resized; the actions are data,
+/// held fixed): u = atanh(a/m), with `1 ± a/m` at least [`ATANH_EPS`], and
+/// log π = Σ_j [log N(u_j; μ_j, σ_j) − log(1 − tanh²(u_j))] − A·log m, so
+/// ∂/∂μ = (u − μ)/σ² and ∂/∂log σ = (u − μ)²/σ² − 1 (0 where clamped).
+/// This is the likelihood of behavioural cloning with the policy head.
+///
+/// # Panics
+/// If the three shapes differ or `max_action` is not positive.
+pub fn log_likelihood<T: Float>(
+    mu: &Matrix<T>,
+    log_std: &Matrix<T>,
+    action: &Matrix<T>,
+    max_action: f64,
+    grad_mu: &mut Matrix<T>,
+    grad_log_std: &mut Matrix<T>,
+) -> Vec<f64> {
+    assert_eq!(
+        mu.shape(),
+        log_std.shape(),
+        "mean and log-std differ in shape"
+    );
+    assert_eq!(
+        mu.shape(),
+        action.shape(),
+        "mean and action differ in shape"
+    );
+    assert!(max_action > 0.0, "the action bound must be positive");
+    let (rows, cols) = mu.shape();
+    grad_mu.resize(rows, cols);
+    grad_log_std.resize(rows, cols);
+    let constant = -0.5 * libm::log(2.0 * std::f64::consts::PI) - libm::log(max_action);
+    let mut log_prob = vec![0.0; rows];
+    for (i, lp) in log_prob.iter_mut().enumerate() {
+        for j in 0..cols {
+            let k = i * cols + j;
+            let x = action.as_slice()[k].to_f64() / max_action;
+            let u = 0.5 * libm::log((1.0 + x).max(ATANH_EPS) / (1.0 - x).max(ATANH_EPS));
+            let raw = log_std.as_slice()[k].to_f64();
+            let ls = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
+            let z = (u - mu.as_slice()[k].to_f64()) / libm::exp(ls);
+            *lp += -0.5 * z * z - ls + constant - log_one_minus_tanh2(u);
+            let sigma = libm::exp(ls);
+            grad_mu.as_mut_slice()[k] = T::from_f64(z / sigma);
+            let gls = if ls == raw { z * z - 1.0 } else { 0.0 };
+            grad_log_std.as_mut_slice()[k] = T::from_f64(gls);
+        }
+    }
+    log_prob
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -231,6 +289,55 @@ mod tests {
         );
         assert!(head.log_prob[0].is_finite() && head.log_prob[0] > 70.0);
         assert_eq!(head.action.get(0, 0), 1.0);
+    }
+
+    #[test]
+    fn the_likelihood_of_given_actions_is_the_samples_and_its_gradients_match() {
+        let mut g = rng(33);
+        let (rows, cols, m) = (4, 3, 1.7);
+        let mu = random_matrix(rows, cols, &mut g);
+        let mut log_std = random_matrix(rows, cols, &mut g);
+        // Above the clamp: σ = e², and no gradient.
+        log_std.set(2, 0, 3.0);
+        let noise = Matrix::from_fn(rows, cols, |i, j| 1.2 * ((i * cols + j) as f64 * 0.9).cos());
+        // The density of a sample is the one it was drawn with.
+        let head = SquashedGaussian::sample(&mu, &log_std, &noise, m);
+        let (mut gmu, mut gls) = (Matrix::zeros(0, 0), Matrix::zeros(0, 0));
+        let lp = log_likelihood(&mu, &log_std, &head.action, m, &mut gmu, &mut gls);
+        for (i, (a, b)) in lp.iter().zip(&head.log_prob).enumerate() {
+            assert!(
+                (a - b).abs() < 1e-7 * (1.0 + b.abs()),
+                "row {i}: {a} vs {b}"
+            );
+        }
+        // Finite differences in μ and log σ, the actions fixed.
+        let actions = Matrix::from_fn(rows, cols, |i, j| m * (0.9 * ((i + 2 * j) as f64).sin()));
+        log_likelihood(&mu, &log_std, &actions, m, &mut gmu, &mut gls);
+        let total = |mu: &Matrix<f64>, ls: &Matrix<f64>| {
+            let (mut a, mut b) = (Matrix::zeros(0, 0), Matrix::zeros(0, 0));
+            log_likelihood(mu, ls, &actions, m, &mut a, &mut b)
+                .iter()
+                .sum::<f64>()
+        };
+        let h = 1e-6;
+        for k in 0..rows * cols {
+            for (which, grad) in [("mu", &gmu), ("log_std", &gls)] {
+                let bump = |d: f64| {
+                    let (mut mu, mut ls) = (mu.clone(), log_std.clone());
+                    let p = if which == "mu" { &mut mu } else { &mut ls };
+                    p.as_mut_slice()[k] += d;
+                    total(&mu, &ls)
+                };
+                let numeric = (bump(h) - bump(-h)) / (2.0 * h);
+                assert_grad_close(grad.as_slice()[k], numeric, &format!("{which}[{k}]"));
+            }
+        }
+        assert_eq!(gls.get(2, 0), 0.0);
+        // At the bound the atanh is held finite, as rlkit's.
+        let edge = Matrix::from_fn(1, 1, |_, _| m);
+        let zero = Matrix::zeros(1, 1);
+        let lp = log_likelihood(&zero, &zero, &edge, m, &mut gmu, &mut gls);
+        assert!(lp[0].is_finite());
     }
 
     #[test]

@@ -78,7 +78,7 @@ pub use checkpoint::{Checkpoint, FORMAT, FORMAT_KEY};
 pub use ensemble::Ensemble;
 pub use error::{CheckpointError, ShapeError};
 pub use float::Float;
-pub use gaussian::{LOG_STD_MAX, LOG_STD_MIN, SquashedGaussian};
+pub use gaussian::{ATANH_EPS, LOG_STD_MAX, LOG_STD_MIN, SquashedGaussian, log_likelihood};
 pub use kernels::{KernelPath, KernelPathError, cpu_model, kernel_path, with_kernel_path};
 pub use linear::Linear;
 pub use matrix::Matrix;
