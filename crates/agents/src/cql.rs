@@ -76,6 +76,10 @@ pub struct CqlConfig {
     /// actions, `mean(α log π(ã|s) − log π(a|s))`, instead of climbing Q
     /// (the authors' `policy_eval_start`, 40 000 in their code); unset (the
     /// default), it climbs Q from the first step, as CORL's `bc_steps = 0`.
+    /// The authors count from 1, so their 40 000 is `bc_steps = 39999`;
+    /// their likelihood also clamps log σ at −5 (ours, CORL's, at −20) and
+    /// the mean at ±9 (ours not), which matters only where cloning a
+    /// near-deterministic batch drives σ down.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bc_steps: Option<u64>,
 }

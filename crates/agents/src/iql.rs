@@ -62,10 +62,13 @@ pub struct IqlConfig {
     /// locomotion rewards, `r · c` with c = 1000 / (max − min trajectory
     /// return) over the batch (`train_offline.py`, `normalize`; on a
     /// concurrent batch, over what the buffer holds so far): the weights
-    /// are then `exp(β·c·(Q − V))`, as the authors' scaled rewards make
-    /// them, while the rewards, Q and V keep the batch's units (true, as
-    /// the paper's locomotion runs). False: `exp(β·(Q − V))` on the raw
-    /// rewards.
+    /// are then `exp(β·c·(Q − V))`, what the authors' scaled rewards make
+    /// them once Q and V have converged (the fixed points scale with the
+    /// rewards; the way there differs), while the rewards, Q and V keep the
+    /// batch's units (true, as the paper's locomotion runs). The authors'
+    /// formula counts the batch's unfinished last trajectory, so a batch
+    /// whose whole episodes all return alike gets its c from that one.
+    /// False: `exp(β·(Q − V))` on the raw rewards.
     pub normalize_rewards: bool,
     /// The policy's parameterisation (Gaussian, as the authors').
     pub policy: IqlPolicy,
