@@ -630,6 +630,19 @@ mod tests {
     }
 
     #[test]
+    fn resumable_while_the_batch_grows() {
+        // The return range is recounted after a restore: the same bits.
+        let config = IqlConfig {
+            hidden: vec![16, 16],
+            batch_size: 32,
+            ..IqlConfig::default()
+        };
+        testutil::check_resume_on_a_growing_batch(|seed| {
+            Box::new(Iql::new(config.clone(), DIMS, seed).unwrap())
+        });
+    }
+
+    #[test]
     fn defaults_are_the_papers() {
         let c = IqlConfig::default();
         assert_eq!((c.expectile, c.beta, c.max_weight), (0.7, 3.0, 100.0));

@@ -553,6 +553,18 @@ mod tests {
     }
 
     #[test]
+    fn resumable_while_the_batch_grows() {
+        let config = Td3BcConfig {
+            hidden: vec![16, 16],
+            batch_size: 32,
+            ..Td3BcConfig::default()
+        };
+        testutil::check_resume_on_a_growing_batch(|seed| {
+            Box::new(Td3Bc::new(config.clone(), DIMS, seed).unwrap())
+        });
+    }
+
+    #[test]
     fn defaults_are_the_papers() {
         let c = Td3BcConfig::default();
         assert_eq!((c.alpha, c.normalize_states), (2.5, true));
