@@ -14,6 +14,10 @@
 //!   beyond, ticked at 0 and ±10^k, so diverging and negative estimates
 //!   both stay visible.
 //!
+//! Each panel's time axis ends at its own runs' last iteration, so a
+//! concurrent row (as long as its behavioural training) does not squeeze
+//! the others.
+//!
 //! Agents keep one colour across panels (the paper's order: BCQ red, DDPG
 //! blue, ...). Text is drawn with DejaVu Sans embedded in the binary
 //! (plotters' `ab_glyph` backend): no system font library is needed. In
@@ -120,6 +124,9 @@ pub struct PanelPair {
     pub size: (u32, u32),
     /// The value panel's axis.
     pub value_axis: ValueAxis,
+    /// Where both panels' time axes end: the last iteration any of the
+    /// cell's runs logged.
+    pub last_iteration: u64,
 }
 
 /// The figure's size and panels.
@@ -286,6 +293,7 @@ pub fn figure_layout(results: &Results) -> FigureLayout {
                 ),
                 size: (PAIR_WIDTH, ROW_HEIGHT),
                 value_axis: value_axis(&cell_series(cell, &colours)),
+                last_iteration: last_iteration(cell),
             }
         })
         .collect();
@@ -388,16 +396,6 @@ where
     let (legend, body) = root.split_vertically(LEGEND_HEIGHT);
     draw_legend(&legend, layout, &colours)?;
     let grid = body.split_evenly((layout.batches.len().max(1), layout.envs.len().max(1)));
-    let x_max_iter = results
-        .cells
-        .iter()
-        .flat_map(|c| &c.agents)
-        .flat_map(|a| &a.runs)
-        .filter_map(|r| r.record.iteration_span().map(|(_, b)| b))
-        .max()
-        .unwrap_or(0);
-    let (x_scale, x_desc) = time_axis(x_max_iter);
-    let x_max = (x_max_iter as f64 / x_scale).max(1e-9);
     for (cell, panel) in results.cells.iter().zip(&layout.panels) {
         let area = &grid[panel.row * layout.envs.len().max(1) + panel.col];
         let (title, panels) = area.split_vertically(TITLE_HEIGHT);
@@ -412,6 +410,8 @@ where
         ))?;
         let (left, right) = panels.split_horizontally(PAIR_WIDTH / 2);
         let series = cell_series(cell, &colours);
+        let (x_scale, x_desc) = time_axis(panel.last_iteration);
+        let x_max = (panel.last_iteration as f64 / x_scale).max(1e-9);
         let ctx = Axes {
             x_scale,
             x_max,
@@ -434,6 +434,18 @@ struct Axes<'a> {
     x_desc: &'a str,
     /// The returns panel's label: raw or normalized returns.
     returns_desc: &'a str,
+}
+
+/// The last iteration any run of `cell` logged. Each panel's time axis ends
+/// there, so a concurrent row (as long as its behavioural training) does not
+/// squeeze the others.
+fn last_iteration(cell: &CellRuns) -> u64 {
+    cell.agents
+        .iter()
+        .flat_map(|a| &a.runs)
+        .filter_map(|r| r.record.iteration_span().map(|(_, b)| b))
+        .max()
+        .unwrap_or(0)
 }
 
 /// Unit and label of the time axis: the paper's "Time steps (1e5)" for long

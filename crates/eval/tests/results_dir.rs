@@ -126,6 +126,35 @@ fn plot_writes_png_and_svg_with_a_panel_pair_per_cell() {
 }
 
 #[test]
+fn each_panel_pairs_time_axis_ends_at_its_own_cells_last_iteration() {
+    let (root, dir, s) = synthetic("time-axis");
+    // Leave HalfCheetah/final only its unfinished run (150 000 of 300 000
+    // iterations), as a row of shorter runs would be (e.g. the final batch
+    // beside a concurrent one that lasts as long as its behavioural
+    // training).
+    let (env, batch, agent, seed) = &s.unfinished;
+    let cell = dir.join("runs").join(env).join(batch);
+    for a in &s.agents {
+        for k in &s.seeds {
+            if (a, k) != (agent, seed) {
+                std::fs::remove_file(cell.join(a).join(format!("seed{k}.mcap"))).unwrap();
+            }
+        }
+    }
+    let layout = eval::plot::figure_layout(&load_results(&dir).unwrap());
+    assert_eq!(layout.panels.len(), 4);
+    for p in &layout.panels {
+        let expect = if (&p.env, &p.batch) == (env, batch) {
+            s.iterations / 2
+        } else {
+            s.iterations
+        };
+        assert_eq!(p.last_iteration, expect, "{}", p.title);
+    }
+    std::fs::remove_dir_all(root).unwrap();
+}
+
+#[test]
 fn summary_has_a_table_per_cell_with_seed_counts_and_means() {
     let (root, dir, s) = synthetic("summary");
     let md = summary_markdown(&dir).unwrap();
