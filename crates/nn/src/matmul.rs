@@ -1297,6 +1297,13 @@ mod perf {
             ("l1 143x14x400 NT", 143, 14, 400, false, true),
             ("l1 100x14x750 NT", 100, 14, 750, false, true),
             ("l1 143x17x750 NT", 143, 17, 750, false, true),
+            ("cql fwd 7936x256x256 NT", 7936, 256, 256, false, true),
+            ("cql dx 7936x256x256 NN", 7936, 256, 256, false, false),
+            ("cql dW 256x7936x256 TN", 256, 7936, 256, true, false),
+            ("td3 fwd 256x256x256 NT", 256, 256, 256, false, true),
+            ("td3 dx 256x256x256 NN", 256, 256, 256, false, false),
+            ("td3 dW 256x256x256 TN", 256, 256, 256, true, false),
+            ("td3 l1 256x14x256 NT", 256, 14, 256, false, true),
         ];
         let reps: usize = std::env::var("REPS")
             .ok()

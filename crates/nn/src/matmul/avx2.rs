@@ -17,6 +17,8 @@ const NR: usize = 16;
 const KC: usize = 256;
 /// Columns of `B` packed at once (`KC × NC` floats, 256 KiB, stay in L2).
 const NC: usize = 256;
+/// Floats in a 512 KiB L2 (Zen 3's; Intel's since Ice Lake are larger).
+const L2_FLOATS: usize = 1 << 17;
 
 /// `c (+)= a · b` (`c` row-major with row stride `ldc`, any `a` and `b`
 /// strides), then `fused` (bias, ReLU) on the last pass: each element the
@@ -51,6 +53,13 @@ pub(super) unsafe fn bcast_gemm(
         for (p0, kc) in balanced(k, kpasses) {
             let load_c = accumulate || p0 > 0;
             let last = p0 + kc == k;
+            // A `C` larger than L2 has left the caches since it was last
+            // written: each tile asks for its lines before its `kc` steps,
+            // so the stores at the end do not wait for them (4–7 % on
+            // CQL's 7 936-row forward products, 0–4 % on their input
+            // gradients, measured; 10 % slower at `k` = 14, too short to
+            // hide the fetch).
+            let prefetch_c = !load_c && m * n > L2_FLOATS && kc >= 64;
             for ib in 0..blocks {
                 let i = ib * MR;
                 // SAFETY: inside `a` (caller) and the scratch.
@@ -79,6 +88,7 @@ pub(super) unsafe fn bcast_gemm(
                                 (m - i).min(MR),
                                 (nc - jj).min(NR),
                                 load_c,
+                                prefetch_c,
                                 fused.filter(|_| last).map(|(bias, r)| (bias.add(j), r)),
                             )
                         };
@@ -92,7 +102,8 @@ pub(super) unsafe fn bcast_gemm(
 /// The 6 × 16 micro-kernel: `c[0..rows, 0..cols] (+)= Σ_p a[p] ⊗ b[p]` over
 /// `kc` steps, `A` packed as `a[p * MR + r]` and `B` as `b[p * NR + j]`
 /// (both zero past `rows` and `cols`), then the epilogue. A partial tile
-/// goes through a full one on the stack.
+/// goes through a full one on the stack. With `prefetch_c` the tile's
+/// lines of `c` are requested first (a hint: no value changes).
 ///
 /// # Safety
 /// AVX2 and FMA; the packed block and panel readable for `kc` steps, the
@@ -108,6 +119,7 @@ unsafe fn kernel(
     rows: usize,
     cols: usize,
     load_c: bool,
+    prefetch_c: bool,
     fused: Option<(*const f32, bool)>,
 ) {
     let full = rows == MR && cols == NR;
@@ -120,6 +132,13 @@ unsafe fn kernel(
     // SAFETY (whole body): addresses as promised by the caller, or inside
     // the stack tile.
     unsafe {
+        if prefetch_c {
+            for r in 0..rows {
+                let row = c.add(r * ldc);
+                _mm_prefetch::<_MM_HINT_T0>(row.cast());
+                _mm_prefetch::<_MM_HINT_T0>(row.add(cols - 1).cast());
+            }
+        }
         if !full && load_c {
             for r in 0..rows {
                 std::ptr::copy_nonoverlapping(c.add(r * ldc), dst.add(r * NR), cols);
@@ -215,6 +234,16 @@ unsafe fn pack_a(a: Raw, i0: usize, rows: usize, p0: usize, kc: usize, dst: *mut
                 for r in 0..MR {
                     *dst.add(p * MR + r) = *src.add(r * a.rs + p);
                 }
+            }
+            return;
+        }
+        if rows == MR && a.rs == 1 {
+            // Columns contiguous (a weight gradient's `dyᵀ`): each depth's
+            // six rows are one run of six floats.
+            for p in 0..kc {
+                let (from, to) = (src.add(p * a.cs), dst.add(p * MR));
+                _mm_storeu_ps(to, _mm_loadu_ps(from));
+                _mm_store_sd(to.add(4).cast(), _mm_load_sd(from.add(4).cast()));
             }
             return;
         }
