@@ -52,6 +52,8 @@ impl AgentBench {
 pub struct AgentBenchReport {
     /// One row per agent and size.
     pub rows: Vec<AgentBench>,
+    /// [`nn::bench::fma_ceiling`], measured before the rows.
+    pub fma_ceiling: Option<f64>,
 }
 
 impl fmt::Display for AgentBenchReport {
@@ -74,6 +76,7 @@ impl fmt::Display for AgentBenchReport {
             "ref %: iter/s × ref GFLOP / peak, the share of the peak the authors' code would \
              need to match this row's speed; it can pass 100%, as this code skips those products"
         )?;
+        writeln!(f, "{}", nn::bench::fma_ceiling_line(self.fma_ceiling))?;
         writeln!(
             f,
             "{:<14}{:>10}{:>12}{:>14}{:>11}{:>9}{:>9}{:>11}{:>9}",
@@ -166,6 +169,7 @@ pub fn run(
     budget: Duration,
     make: impl Fn(&str, Dims, u64) -> Result<Box<dyn Agent>, AgentError>,
 ) -> Result<AgentBenchReport, AgentError> {
+    let fma_ceiling = nn::bench::fma_ceiling(Duration::from_secs(1));
     let mut sampler = nn::bench::PeakSampler::new(2048);
     let mut rows = Vec::new();
     for &(state_dim, action_dim) in &[(11, 3), (17, 6)] {
@@ -179,7 +183,7 @@ pub fn run(
             rows.push(measure(agent.as_mut(), dims, budget, &mut sampler));
         }
     }
-    Ok(AgentBenchReport { rows })
+    Ok(AgentBenchReport { rows, fma_ceiling })
 }
 
 #[cfg(test)]
@@ -252,6 +256,7 @@ mod tests {
         };
         let report = AgentBenchReport {
             rows: vec![row("BCQ", Some(3.24943)), row("BC", None)],
+            fma_ceiling: Some(190.04),
         };
         assert_eq!(
             report.rows[0].reference_percent_of_peak(),
@@ -267,6 +272,11 @@ mod tests {
         );
         assert!(
             rows[1].starts_with("BC ") && rows[1].ends_with("—"),
+            "{text}"
+        );
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with("FMA ceiling: 190.0 GFLOP/s")),
             "{text}"
         );
     }

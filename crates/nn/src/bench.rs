@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::kernels::{KernelPath, kernel_path};
 use crate::matmul::{View, ViewMut, matmul, matmul_gemm_crate};
 use crate::{Activation, Linear, Matrix, MlpBuilder};
 
@@ -71,6 +72,18 @@ pub struct BenchReport {
     pub peak: BenchCase,
     /// The network cases.
     pub cases: Vec<BenchCase>,
+    /// [`fma_ceiling`], measured after the peak.
+    pub fma_ceiling: Option<f64>,
+}
+
+/// The header line of [`fma_ceiling`]'s figure, for the bench reports.
+pub fn fma_ceiling_line(ceiling: Option<f64>) -> String {
+    match ceiling {
+        Some(g) => format!(
+            "FMA ceiling: {g:.1} GFLOP/s, this path's FMA on registers alone (no loads): no product can pass it"
+        ),
+        None => "FMA ceiling: none on the portable path".to_string(),
+    }
 }
 
 impl fmt::Display for BenchReport {
@@ -80,6 +93,7 @@ impl fmt::Display for BenchReport {
             f,
             "% peak: against the sgemm peak measured in alternation with each case (both means over the same seconds)"
         )?;
+        writeln!(f, "{}", fma_ceiling_line(self.fma_ceiling))?;
         writeln!(
             f,
             "{:<52} {:>9} {:>10} {:>9} {:>9} {:>7}",
@@ -399,12 +413,119 @@ pub fn run(opts: &BenchOptions) -> BenchReport {
         (budget, &mut sampler),
         &mut cases,
     );
-    BenchReport { peak, cases }
+    let fma_ceiling = fma_ceiling(opts.time_per_case);
+    BenchReport {
+        peak,
+        cases,
+        fma_ceiling,
+    }
+}
+
+/// GFLOP/s of this thread's kernel path's FMA instruction on registers
+/// alone (independent chains, no loads or stores): the ceiling no product
+/// on that path can pass, as against the sgemm peak, which is what a large
+/// product reaches. The best of [`ROUNDS`] rounds over about `budget`;
+/// `None` on the portable path, which has no vector instruction of its own.
+pub fn fma_ceiling(budget: Duration) -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // The probe and its FLOP per trip of the loop.
+        let (probe, flops_per_trip): (unsafe fn(usize) -> f32, f64) = match kernel_path() {
+            KernelPath::Avx512 => (fma_probe_avx512, 2.0 * 24.0 * 16.0),
+            KernelPath::Avx2 => (fma_probe_avx2, 2.0 * 12.0 * 8.0),
+            KernelPath::Portable => return None,
+        };
+        let trips =
+            ((budget.as_secs_f64() / ROUNDS as f64 * 1e11 / flops_per_trip) as usize).max(1);
+        let best = (0..ROUNDS)
+            .map(|_| {
+                let t = Instant::now();
+                // SAFETY: `kernel_path` returns only paths the CPU has.
+                std::hint::black_box(unsafe { probe(trips) });
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min);
+        Some(trips as f64 * flops_per_trip / best / 1e9)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (budget, kernel_path());
+        None
+    }
+}
+
+/// `trips` rounds of 24 independent 16-lane FMAs.
+///
+/// # Safety
+/// AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn fma_probe_avx512(trips: usize) -> f32 {
+    use std::arch::x86_64::*;
+    let mut acc = [_mm512_set1_ps(1.0); 24];
+    let (b0, b1) = (_mm512_set1_ps(0.999), _mm512_set1_ps(1e-7));
+    for _ in 0..trips {
+        for x in acc.iter_mut() {
+            *x = _mm512_fmadd_ps(*x, b0, b1);
+        }
+        std::hint::black_box(());
+    }
+    let mut s = _mm512_setzero_ps();
+    for x in acc {
+        s = _mm512_add_ps(s, x);
+    }
+    _mm512_reduce_add_ps(s)
+}
+
+/// `trips` rounds of 12 independent 8-lane FMAs.
+///
+/// # Safety
+/// AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn fma_probe_avx2(trips: usize) -> f32 {
+    use std::arch::x86_64::*;
+    let mut acc = [_mm256_set1_ps(1.0); 12];
+    let (b0, b1) = (_mm256_set1_ps(0.999), _mm256_set1_ps(1e-7));
+    for _ in 0..trips {
+        for x in acc.iter_mut() {
+            *x = _mm256_fmadd_ps(*x, b0, b1);
+        }
+        std::hint::black_box(());
+    }
+    let mut s = _mm256_setzero_ps();
+    for x in acc {
+        s = _mm256_add_ps(s, x);
+    }
+    let mut out = [0.0f32; 8];
+    // SAFETY: `out` holds eight floats.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), s) };
+    out.iter().sum()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every vector path has a ceiling (a positive, finite rate); the
+    /// portable path has none.
+    #[test]
+    fn the_fma_ceiling_is_measured_on_every_vector_path_and_on_none_other() {
+        for path in crate::kernels::available_paths() {
+            let ceiling = crate::with_kernel_path(path, || fma_ceiling(Duration::from_millis(20)));
+            match path {
+                KernelPath::Portable => assert_eq!(ceiling, None),
+                _ => assert!(
+                    ceiling.is_some_and(|g| g.is_finite() && g > 0.0),
+                    "{path:?}"
+                ),
+            }
+        }
+        assert_eq!(
+            fma_ceiling_line(Some(95.04)),
+            "FMA ceiling: 95.0 GFLOP/s, this path's FMA on registers alone (no loads): no product can pass it"
+        );
+    }
 
     #[test]
     fn paired_alternates_the_two_kernels_around_every_chunk() {

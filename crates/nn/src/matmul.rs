@@ -1336,13 +1336,13 @@ mod perf {
                     let iters = (flops / (2.0 * 24.0 * 16.0)) as usize;
                     let t = Instant::now();
                     // SAFETY: AVX-512F is present.
-                    std::hint::black_box(unsafe { super::perf_kernel::probe(iters) });
+                    std::hint::black_box(unsafe { crate::bench::fma_probe_avx512(iters) });
                     best[2] = best[2].min(t.elapsed().as_secs_f64());
                 } else if KernelPath::Avx2.available() {
                     let iters = (flops / (2.0 * 12.0 * 8.0)) as usize;
                     let t = Instant::now();
                     // SAFETY: AVX2 and FMA are present.
-                    std::hint::black_box(unsafe { super::perf_kernel::probe_avx2(iters) });
+                    std::hint::black_box(unsafe { crate::bench::fma_probe_avx2(iters) });
                     best[2] = best[2].min(t.elapsed().as_secs_f64());
                 }
                 for (which, force) in [None, Some(None)].into_iter().enumerate() {
@@ -1370,47 +1370,5 @@ mod perf {
                 flops / best[2] / 1e9,
             );
         }
-    }
-}
-
-#[cfg(all(test, target_arch = "x86_64"))]
-mod perf_kernel {
-    use std::arch::x86_64::*;
-
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn probe(iters: usize) -> f32 {
-        let mut acc = [_mm512_set1_ps(1.0); 24];
-        let (b0, b1) = (_mm512_set1_ps(0.999), _mm512_set1_ps(1e-7));
-        for _ in 0..iters {
-            for x in acc.iter_mut() {
-                *x = _mm512_fmadd_ps(*x, b0, b1);
-            }
-            std::hint::black_box(());
-        }
-        let mut s = _mm512_setzero_ps();
-        for x in acc {
-            s = _mm512_add_ps(s, x);
-        }
-        _mm512_reduce_add_ps(s)
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn probe_avx2(iters: usize) -> f32 {
-        let mut acc = [_mm256_set1_ps(1.0); 12];
-        let (b0, b1) = (_mm256_set1_ps(0.999), _mm256_set1_ps(1e-7));
-        for _ in 0..iters {
-            for x in acc.iter_mut() {
-                *x = _mm256_fmadd_ps(*x, b0, b1);
-            }
-            std::hint::black_box(());
-        }
-        let mut s = _mm256_setzero_ps();
-        for x in acc {
-            s = _mm256_add_ps(s, x);
-        }
-        let mut out = [0.0f32; 8];
-        // SAFETY: `out` holds eight floats.
-        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), s) };
-        out.iter().sum()
     }
 }
