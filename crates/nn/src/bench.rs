@@ -454,54 +454,48 @@ pub fn fma_ceiling(budget: Duration) -> Option<f64> {
     }
 }
 
-/// `trips` rounds of 24 independent 16-lane FMAs.
-///
-/// # Safety
-/// AVX-512F.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn fma_probe_avx512(trips: usize) -> f32 {
-    use std::arch::x86_64::*;
-    let mut acc = [_mm512_set1_ps(1.0); 24];
-    let (b0, b1) = (_mm512_set1_ps(0.999), _mm512_set1_ps(1e-7));
-    for _ in 0..trips {
-        for x in acc.iter_mut() {
-            *x = _mm512_fmadd_ps(*x, b0, b1);
+/// `unsafe fn $name(trips) -> f32`: `trips` rounds of `$chains`
+/// independent FMAs on `$v` registers (`$set1`, `$fma`), then the lanes'
+/// sum, so the loop is not optimised away.
+macro_rules! fma_probe {
+    ($(#[$doc:meta])* $name:ident, $feature:literal, $chains:literal, $v:ty, $set1:ident, $fma:ident) => {
+        $(#[$doc])*
+        ///
+        /// # Safety
+        #[doc = concat!("The CPU has `", $feature, "`.")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        pub(crate) unsafe fn $name(trips: usize) -> f32 {
+            use std::arch::x86_64::*;
+            let mut acc: [$v; $chains] = [$set1(1.0); $chains];
+            let (b0, b1) = ($set1(0.999), $set1(1e-7));
+            for _ in 0..trips {
+                for x in acc.iter_mut() {
+                    *x = $fma(*x, b0, b1);
+                }
+                std::hint::black_box(());
+            }
+            let lanes = std::mem::size_of::<$v>() / 4;
+            acc.iter()
+                .map(|x| {
+                    let mut out = [0.0f32; 16];
+                    // SAFETY: a vector of `lanes` ≤ 16 floats into `out`.
+                    unsafe { std::ptr::copy_nonoverlapping((x as *const $v).cast::<f32>(), out.as_mut_ptr(), lanes) };
+                    out.iter().sum::<f32>()
+                })
+                .sum()
         }
-        std::hint::black_box(());
-    }
-    let mut s = _mm512_setzero_ps();
-    for x in acc {
-        s = _mm512_add_ps(s, x);
-    }
-    _mm512_reduce_add_ps(s)
+    };
 }
 
-/// `trips` rounds of 12 independent 8-lane FMAs.
-///
-/// # Safety
-/// AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn fma_probe_avx2(trips: usize) -> f32 {
-    use std::arch::x86_64::*;
-    let mut acc = [_mm256_set1_ps(1.0); 12];
-    let (b0, b1) = (_mm256_set1_ps(0.999), _mm256_set1_ps(1e-7));
-    for _ in 0..trips {
-        for x in acc.iter_mut() {
-            *x = _mm256_fmadd_ps(*x, b0, b1);
-        }
-        std::hint::black_box(());
-    }
-    let mut s = _mm256_setzero_ps();
-    for x in acc {
-        s = _mm256_add_ps(s, x);
-    }
-    let mut out = [0.0f32; 8];
-    // SAFETY: `out` holds eight floats.
-    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), s) };
-    out.iter().sum()
-}
+fma_probe!(
+    /// 24 chains of 16-lane FMAs (the avx512 kernel's accumulator count).
+    fma_probe_avx512, "avx512f", 24, __m512, _mm512_set1_ps, _mm512_fmadd_ps
+);
+fma_probe!(
+    /// 12 chains of 8-lane FMAs (the avx2 kernel's accumulator count).
+    fma_probe_avx2, "avx2,fma", 12, __m256, _mm256_set1_ps, _mm256_fmadd_ps
+);
 
 #[cfg(test)]
 mod tests {
