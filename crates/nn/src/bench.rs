@@ -427,29 +427,37 @@ pub fn run(opts: &BenchOptions) -> BenchReport {
 /// product reaches. The best of [`ROUNDS`] rounds over about `budget`;
 /// `None` on the portable path, which has no vector instruction of its own.
 pub fn fma_ceiling(budget: Duration) -> Option<f64> {
+    let flops = budget.as_secs_f64() / ROUNDS as f64 * 1e11;
+    let best = (0..ROUNDS)
+        .map(|_| fma_probe_seconds(kernel_path(), flops))
+        .try_fold(f64::INFINITY, |best, s| s.map(|s| best.min(s)))?;
+    Some(flops / best / 1e9)
+}
+
+/// Seconds the FMA probe of `path` takes for `flops` FLOP; `None` for the
+/// portable path and for a path the CPU lacks.
+pub(crate) fn fma_probe_seconds(path: KernelPath, flops: f64) -> Option<f64> {
+    if !path.available() {
+        return None;
+    }
     #[cfg(target_arch = "x86_64")]
     {
         // The probe and its FLOP per trip of the loop.
-        let (probe, flops_per_trip): (unsafe fn(usize) -> f32, f64) = match kernel_path() {
+        let (probe, per_trip): (unsafe fn(usize) -> f32, f64) = match path {
             KernelPath::Avx512 => (fma_probe_avx512, 2.0 * 24.0 * 16.0),
             KernelPath::Avx2 => (fma_probe_avx2, 2.0 * 12.0 * 8.0),
             KernelPath::Portable => return None,
         };
-        let trips =
-            ((budget.as_secs_f64() / ROUNDS as f64 * 1e11 / flops_per_trip) as usize).max(1);
-        let best = (0..ROUNDS)
-            .map(|_| {
-                let t = Instant::now();
-                // SAFETY: `kernel_path` returns only paths the CPU has.
-                std::hint::black_box(unsafe { probe(trips) });
-                t.elapsed().as_secs_f64()
-            })
-            .fold(f64::INFINITY, f64::min);
-        Some(trips as f64 * flops_per_trip / best / 1e9)
+        let trips = ((flops / per_trip) as usize).max(1);
+        let t = Instant::now();
+        // SAFETY: the CPU has `path` (checked above).
+        std::hint::black_box(unsafe { probe(trips) });
+        // Scaled to `flops` exactly, as `trips` rounds them.
+        Some(t.elapsed().as_secs_f64() * flops / (trips as f64 * per_trip))
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (budget, kernel_path());
+        let _ = (path, flops);
         None
     }
 }
@@ -465,7 +473,7 @@ macro_rules! fma_probe {
         #[doc = concat!("The CPU has `", $feature, "`.")]
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn $name(trips: usize) -> f32 {
+        unsafe fn $name(trips: usize) -> f32 {
             use std::arch::x86_64::*;
             let mut acc: [$v; $chains] = [$set1(1.0); $chains];
             let (b0, b1) = ($set1(0.999), $set1(1e-7));

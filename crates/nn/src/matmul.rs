@@ -1331,19 +1331,12 @@ mod perf {
             let inner = ((2e7 / flops) as usize).max(1);
             let mut best = [f64::INFINITY; 3];
             for _ in 0..reps {
-                #[cfg(target_arch = "x86_64")]
-                if KernelPath::Avx512.available() {
-                    let iters = (flops / (2.0 * 24.0 * 16.0)) as usize;
-                    let t = Instant::now();
-                    // SAFETY: AVX-512F is present.
-                    std::hint::black_box(unsafe { crate::bench::fma_probe_avx512(iters) });
-                    best[2] = best[2].min(t.elapsed().as_secs_f64());
-                } else if KernelPath::Avx2.available() {
-                    let iters = (flops / (2.0 * 12.0 * 8.0)) as usize;
-                    let t = Instant::now();
-                    // SAFETY: AVX2 and FMA are present.
-                    std::hint::black_box(unsafe { crate::bench::fma_probe_avx2(iters) });
-                    best[2] = best[2].min(t.elapsed().as_secs_f64());
+                // The FMA probe of the fastest vector path the CPU has.
+                let fastest = [KernelPath::Avx512, KernelPath::Avx2]
+                    .into_iter()
+                    .find(|p| p.available());
+                if let Some(s) = fastest.and_then(|p| crate::bench::fma_probe_seconds(p, flops)) {
+                    best[2] = best[2].min(s);
                 }
                 for (which, force) in [None, Some(None)].into_iter().enumerate() {
                     let t = Instant::now();

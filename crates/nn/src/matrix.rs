@@ -6,7 +6,7 @@ use crate::error::ShapeError;
 /// A dense row-major matrix whose storage is reused when it is resized.
 ///
 /// Rows are samples and columns features, as in PyTorch's `(batch, features)`.
-#[derive(Clone, Default)]
+#[derive(Default)]
 pub struct Matrix<T = f32> {
     rows: usize,
     cols: usize,
@@ -15,6 +15,17 @@ pub struct Matrix<T = f32> {
     /// small and a large shape (a critic on 256 pairs, then on 7 936) is
     /// not refilled with zeros each time it grows back.
     data: Vec<T>,
+}
+
+impl<T: Clone> Clone for Matrix<T> {
+    /// A copy of the elements alone, not of what larger shapes left.
+    fn clone(&self) -> Self {
+        Self {
+            rows: self.rows,
+            cols: self.cols,
+            data: self.data[..self.rows * self.cols].to_vec(),
+        }
+    }
 }
 
 impl<T: PartialEq> PartialEq for Matrix<T> {
@@ -187,6 +198,7 @@ mod tests {
         let mut m = Matrix::<f32>::from_fn(4, 3, |i, j| (i * 3 + j) as f32);
         m.resize(1, 3);
         assert_eq!(m.as_slice(), &[0.0, 1.0, 2.0]);
+        assert_eq!(m.clone().data.len(), 3, "a clone copies the elements alone");
         assert_eq!(m, Matrix::from_vec(1, 3, vec![0.0, 1.0, 2.0]).unwrap());
         assert_eq!(
             format!("{m:?}"),
