@@ -2,7 +2,9 @@
 //! at Hopper's sizes on every kernel path this CPU has, gives bit-identical
 //! losses, weights (its checkpoint's bytes), actions and values, and these
 //! match the fingerprints committed in `fingerprints.txt` (made once; a
-//! change of one ulp anywhere fails).
+//! change of one ulp anywhere fails). `BATCHRL_KERNELS` narrows the test to
+//! the path it names (as `make test-next-path` and
+//! `scripts/avx512-emulated.sh` do).
 //!
 //! After a change that is meant to change the numbers, write the file anew
 //! with `BATCHRL_BLESS=1 cargo test --release -p agents --test fingerprints`
@@ -77,6 +79,17 @@ fn fingerprint(name: &str) -> String {
     })
 }
 
+/// The paths to compare: the one `BATCHRL_KERNELS` pins, else every path
+/// this CPU has.
+fn paths() -> Vec<KernelPath> {
+    match std::env::var(nn::kernels::KERNELS_ENV) {
+        Ok(v) if !v.trim().is_empty() => {
+            vec![KernelPath::from_env().unwrap_or_else(|e| panic!("{e}"))]
+        }
+        _ => nn::kernels::available_paths(),
+    }
+}
+
 fn committed() -> BTreeMap<String, String> {
     let text = std::fs::read_to_string(fingerprint_file()).unwrap_or_default();
     text.lines()
@@ -88,7 +101,7 @@ fn committed() -> BTreeMap<String, String> {
 
 #[test]
 fn every_agent_gives_the_committed_bits_on_every_kernel_path() {
-    let paths = nn::kernels::available_paths();
+    let paths = paths();
     let mut got = BTreeMap::new();
     for &name in AGENT_NAMES {
         let by_path: Vec<(KernelPath, String)> = paths
