@@ -5,7 +5,7 @@ SCALE ?= quick
 JOBS ?=
 JOBS_FLAG := $(if $(JOBS),--jobs $(JOBS),)
 
-.PHONY: setup python build test test-next-path run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 modern toy figures reference slurm-check
+.PHONY: setup python build test test-next-path test-avx512-emulated run bench lint fmt clean fig1 fig2 fig4 fig5 fig6 modern toy figures reference slurm-check
 
 ## setup: download the PyPI wheel mujoco==3.17.0, check it, extract libmujoco into .mujoco/lib
 setup:
@@ -29,6 +29,10 @@ test-next-path: build
 	@next=$$(if grep -qw avx512f /proc/cpuinfo; then echo avx2; else echo portable; fi); \
 	echo "nn and agents tests with BATCHRL_KERNELS=$$next"; \
 	BATCHRL_KERNELS=$$next $(CARGO) test --release --locked -p nn -p agents
+
+## test-avx512-emulated: the nn and agents tests (fingerprints, nn, determinism; TESTS="..." picks others) on the avx512 path of a Skylake-X emulated by Bochs, for CPUs without AVX-512 (about an hour; apt-get as root)
+test-avx512-emulated: setup
+	scripts/avx512-emulated.sh $(TESTS)
 
 ## run: the quickstart: BCQ vs DDPG on a random Pendulum batch, with a figure and a summary
 run: build
