@@ -3,6 +3,7 @@
 //! (`BATCHRL_KERNELS`), writes MCAP logs whose every payload is identical
 //! across the paths and hashes to the fingerprint committed in
 //! `fingerprints/smoke.txt`. A path this CPU lacks is refused (exit 2).
+//! `BATCHRL_KERNELS` narrows the test to the path it names.
 //!
 //! After a change meant to change the numbers:
 //! `BATCHRL_BLESS=1 cargo test --release -p e2e --test same_numbers`.
@@ -110,8 +111,22 @@ fn available(path: &str, dir: &Path) -> bool {
 #[test]
 fn the_smoke_sweep_gives_the_committed_payloads_on_every_kernel_path() {
     let dir = temp_dir("same-numbers");
-    let paths: Vec<&str> = PATHS.into_iter().filter(|p| available(p, &dir)).collect();
-    assert!(paths.contains(&"portable"));
+    let paths: Vec<&str> = match std::env::var("BATCHRL_KERNELS") {
+        // A pinned path alone (`make test-next-path`, an emulated CPU).
+        Ok(v) if !v.trim().is_empty() => {
+            let p = PATHS
+                .into_iter()
+                .find(|&p| p == v.trim())
+                .expect("a path's name");
+            assert!(available(p, &dir), "this CPU cannot run {p}");
+            vec![p]
+        }
+        _ => {
+            let paths: Vec<&str> = PATHS.into_iter().filter(|p| available(p, &dir)).collect();
+            assert!(paths.contains(&"portable"));
+            paths
+        }
+    };
     let prints: Vec<(&str, String)> = paths
         .iter()
         .map(|&p| (p, sweep_fingerprint(p, &dir)))
