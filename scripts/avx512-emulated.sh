@@ -146,7 +146,7 @@ script -q -c "bochs -q -f bochsrc -rc debugger.rc" /dev/null </dev/null >bochs.o
 emu=$!
 drain=
 # SIGTERM sends Bochs's debugger to its prompt: stop Bochs with SIGKILL.
-trap 'pkill -KILL -P $emu 2>/dev/null; kill $emu $drain 2>/dev/null || true' EXIT
+trap 'pkill -KILL -P $emu 2>/dev/null || true; kill $emu $drain 2>/dev/null || true' EXIT
 # With the debugger built in, the term display draws on a pty of its own,
 # and Bochs stalls once that pty's buffer is full: read it.
 screen=
@@ -157,7 +157,7 @@ for _ in $(seq 120); do
 done
 [[ -n $screen ]] || { say "Bochs did not start (see $work/bochs.out)"; exit 1; }
 stty -F "$screen" raw -echo
-cat "$screen" >/dev/null &
+cat "$screen" >/dev/null 2>&1 &
 drain=$!
 start=$SECONDS
 shown=0
