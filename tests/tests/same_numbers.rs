@@ -112,7 +112,7 @@ fn available(path: &str, dir: &Path) -> bool {
 fn the_smoke_sweep_gives_the_committed_payloads_on_every_kernel_path() {
     let dir = temp_dir("same-numbers");
     let paths: Vec<&str> = match std::env::var("BATCHRL_KERNELS") {
-        // A pinned path alone (`make test-next-path`, an emulated CPU).
+        // A pinned path alone (e.g. on an emulated CPU).
         Ok(v) if !v.trim().is_empty() => {
             let p = PATHS
                 .into_iter()
