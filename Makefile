@@ -30,7 +30,7 @@ test-next-path: build
 	echo "nn and agents tests with BATCHRL_KERNELS=$$next"; \
 	BATCHRL_KERNELS=$$next $(CARGO) test --release --locked -p nn -p agents
 
-## test-avx512-emulated: the nn and agents tests (fingerprints, nn, determinism; TESTS="..." picks others) on the avx512 path of a Skylake-X emulated by Bochs, for CPUs without AVX-512 (about an hour; apt-get as root)
+## test-avx512-emulated: the nn and agents tests (fingerprints, nn, determinism; TESTS="..." picks others, e2e ones such as same_numbers too) on the avx512 path of a Skylake-X emulated by Bochs, for CPUs without AVX-512 (about an hour; apt-get as root)
 test-avx512-emulated: setup
 	scripts/avx512-emulated.sh $(TESTS)
 

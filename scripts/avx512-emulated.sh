@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
-# The nn and agents tests on the AVX-512 kernel path, on a CPU without
-# AVX-512: Debian's Bochs (built with EVEX) emulates a Skylake-X, which boots
-# Debian's kernel from an ISO whose initramfs holds busybox and the test
-# binaries. They run with BATCHRL_KERNELS=avx512, so the committed
+# The nn, agents and end-to-end tests on the AVX-512 kernel path, on a CPU
+# without AVX-512: Debian's Bochs (built with EVEX) emulates a Skylake-X,
+# which boots Debian's kernel from an ISO whose initramfs holds busybox and
+# the test binaries. They run with BATCHRL_KERNELS=avx512, so the committed
 # fingerprints prove that the `avx512` path gives the same bits as the
 # others, on any x86-64 machine. Slow (Bochs computes every float lane in
 # software): see the timings in docs/RELIABILITY.md.
 #
 #   scripts/avx512-emulated.sh [TEST...]   (default: fingerprints nn determinism)
 #
-# TEST names a test binary of the nn or agents crate (`nn` and `agents` are
-# their unit tests, the others their tests/ files). Needs root for apt-get
+# TEST names a test binary of the nn, agents or e2e crate (`nn` and `agents`
+# are their unit tests, the others their tests/ files, e.g. `same_numbers`,
+# the smoke sweep's payload fingerprints). Needs root for apt-get
 # (Debian's bochs, bochsbios, vgabios, bochs-term, busybox-static, isolinux,
 # xorriso and a linux-image package). Work files go to target/avx512-emulated.
 # Exit 0 when every named binary passed on the emulated CPU, 1 otherwise.
@@ -61,8 +62,9 @@ if [[ ! -f vmlinuz ]]; then
 fi
 
 # The test binaries, built on the host (the CPU is detected at run time).
-say "building the nn and agents tests"
-(cd "$root" && cargo test --release --locked -p nn -p agents --no-run) 2>&1 |
+say "building batchrl and the nn, agents and e2e tests"
+(cd "$root" && cargo build --release --locked -p runner)
+(cd "$root" && cargo test --release --locked -p nn -p agents -p e2e --no-run) 2>&1 |
     sed -n 's/^ *Executable \(unittests \)\?\([^ ]*\) (\(.*\))$/\2 \3/p' >binaries.txt
 binary_of() {
     local name=$1
@@ -74,19 +76,34 @@ binary_of() {
 }
 
 # The initramfs: busybox, the binaries, their shared libraries and the
-# files the tests read at the paths they were compiled with.
+# files the tests read, all at the paths they were built with (an e2e test
+# finds batchrl next to its deps/ directory, and batchrl finds libmujoco by
+# its rpath).
 rm -rf initramfs
-mkdir -p initramfs/{bin,dev,proc,sys,tmp,t}
+mkdir -p initramfs/{bin,dev,proc,sys,tmp}
 cp "$(dpkg -L busybox-static | grep '/bin/busybox$')" initramfs/bin/busybox
+put() { # put FILE...: copy each (programs stripped), with its libraries
+    local f lib
+    for f in "$@"; do
+        mkdir -p "initramfs$(dirname "$f")"
+        cp -L "$f" "initramfs$f"
+        [[ $f == *.so* ]] || strip "initramfs$f"
+        for lib in $(ldd "$f" 2>/dev/null | grep -o '/[^ ]*' || true); do
+            [[ -e initramfs$lib ]] || put "$lib"
+        done
+    done
+}
+runs=()
 for t in "${tests[@]}"; do
     b=$(binary_of "$t")
-    [[ -n $b ]] || { say "no test binary named $t in the nn or agents crate"; exit 1; }
-    cp "$root/$b" "initramfs/t/$t"
-    strip "initramfs/t/$t"
-    for lib in $(ldd "$root/$b" | grep -o '/[^ ]*'); do
-        mkdir -p "initramfs$(dirname "$lib")"
-        cp -L "$lib" "initramfs$lib"
-    done
+    [[ -n $b ]] || { say "no test binary named $t in the nn, agents or e2e crate"; exit 1; }
+    put "$root/$b"
+    runs+=("$root/$b")
+    if [[ -f $root/tests/tests/$t.rs ]]; then # an e2e test: it drives batchrl
+        put "$root/target/release/batchrl"
+        mkdir -p "initramfs$root/tests"
+        cp -r "$root/tests/specs" "$root/tests/fingerprints" "initramfs$root/tests/"
+    fi
 done
 fp=$root/crates/agents/tests/fingerprints.txt
 mkdir -p "initramfs$(dirname "$fp")"
@@ -97,8 +114,9 @@ cp "$fp" "initramfs$fp"
     echo 'mount -t proc proc /proc; mount -t sysfs sys /sys; mount -t devtmpfs dev /dev'
     echo 'export BATCHRL_KERNELS=avx512 RUST_BACKTRACE=1'
     echo 'echo "=== cpu flags: $(grep -m1 flags /proc/cpuinfo | tr " " "\n" | grep -E "^(avx|fma)" | tr "\n" " ")"'
-    for t in "${tests[@]}"; do
-        echo "echo \"=== start $t\"; /t/$t --test-threads=1 2>&1; echo \"=== rc $t \$?\""
+    for i in "${!tests[@]}"; do
+        t=${tests[$i]}
+        echo "echo \"=== start $t\"; ${runs[$i]} --test-threads=1 2>&1; echo \"=== rc $t \$?\""
     done
     echo 'echo "=== all done"; poweroff -f'
 } >initramfs/init
