@@ -118,7 +118,8 @@ cp "$fp" "initramfs$fp"
         t=${tests[$i]}
         echo "echo \"=== start $t\"; ${runs[$i]} --test-threads=1 2>&1; echo \"=== rc $t \$?\""
     done
-    echo 'echo "=== all done"; poweroff -f'
+    # poweroff -f does not wait for the serial line: give it time to drain.
+    echo 'echo "=== all done"; sleep 3; poweroff -f'
 } >initramfs/init
 chmod +x initramfs/init
 (cd initramfs && find . | ./bin/busybox cpio -o -H newc 2>/dev/null | gzip -1 >../initrd.gz)
