@@ -1121,45 +1121,48 @@ mod tests {
     fn broadcast_order_on_the_current_path() {
         let value =
             |i: usize, salt: usize| ((i * 2_654_435_761 + salt) % 1999) as f32 / 997.0 - 1.0;
-        for m in (1..=12).chain([13, 25]) {
-            for &k in &[1, 2, 7, 256, 513, 1000] {
-                let n = 40 + m;
-                let b: Vec<f32> = (0..k * n).map(|i| value(i, 7)).collect();
-                let base: Vec<f32> = (0..m * k).map(|i| value(i, 3)).collect();
-                let c0: Vec<f32> = (0..m * n).map(|i| value(i, 11)).collect();
-                // (rows, then columns (read in place, then packed block by
-                // block), then neither contiguous): A(i, p) at i * rs + p * cs.
-                for (rs, cs) in [(k + 3, 1), (1, m + 2), (1, m + 21), (2 * k + 1, 2)] {
-                    let mut data = vec![f32::NAN; (m - 1) * rs + (k - 1) * cs + 1];
-                    for i in 0..m {
-                        for p in 0..k {
-                            data[i * rs + p * cs] = base[i * k + p];
-                        }
+        // Small products, then two whose `A` passes L2 while `B` is one
+        // chunk (each block of `A` packed just before its tiles), in one
+        // pass over `k` and in three.
+        let small = (1..=12)
+            .chain([13, 25])
+            .flat_map(|m| [1, 2, 7, 256, 513, 1000].map(|k| (m, k, 40 + m)));
+        for (m, k, n) in small.chain([(601, 230, 200), (400, 513, 100)]) {
+            let b: Vec<f32> = (0..k * n).map(|i| value(i, 7)).collect();
+            let base: Vec<f32> = (0..m * k).map(|i| value(i, 3)).collect();
+            let c0: Vec<f32> = (0..m * n).map(|i| value(i, 11)).collect();
+            // (rows, then columns (read in place, then packed block by
+            // block), then neither contiguous): A(i, p) at i * rs + p * cs.
+            for (rs, cs) in [(k + 3, 1), (1, m + 2), (1, m + 21), (2 * k + 1, 2)] {
+                let mut data = vec![f32::NAN; (m - 1) * rs + (k - 1) * cs + 1];
+                for i in 0..m {
+                    for p in 0..k {
+                        data[i * rs + p * cs] = base[i * k + p];
                     }
-                    let a = View::new(&data, 0, m, k, rs, cs);
-                    for accumulate in [false, true] {
-                        let mut c = c0.clone();
-                        matmul_f32(
-                            &mut ViewMut::new(&mut c, 0, m, n, n, 1),
-                            &a,
-                            &View::new(&b, 0, k, n, n, 1),
-                            accumulate,
-                            Some(Kernel::Bcast),
-                            None,
-                        );
-                        for i in 0..m {
-                            for j in 0..n {
-                                let mut want = if accumulate { c0[i * n + j] } else { 0.0 };
-                                for p in 0..k {
-                                    want = base[i * k + p].mul_add(b[p * n + j], want);
-                                }
-                                assert_eq!(
-                                    c[i * n + j].to_bits(),
-                                    want.to_bits(),
-                                    "m {m} k {k} (rs, cs) {:?} accumulate {accumulate} at ({i}, {j})",
-                                    (rs, cs)
-                                );
+                }
+                let a = View::new(&data, 0, m, k, rs, cs);
+                for accumulate in [false, true] {
+                    let mut c = c0.clone();
+                    matmul_f32(
+                        &mut ViewMut::new(&mut c, 0, m, n, n, 1),
+                        &a,
+                        &View::new(&b, 0, k, n, n, 1),
+                        accumulate,
+                        Some(Kernel::Bcast),
+                        None,
+                    );
+                    for i in 0..m {
+                        for j in 0..n {
+                            let mut want = if accumulate { c0[i * n + j] } else { 0.0 };
+                            for p in 0..k {
+                                want = base[i * k + p].mul_add(b[p * n + j], want);
                             }
+                            assert_eq!(
+                                c[i * n + j].to_bits(),
+                                want.to_bits(),
+                                "m {m} k {k} (rs, cs) {:?} accumulate {accumulate} at ({i}, {j})",
+                                (rs, cs)
+                            );
                         }
                     }
                 }

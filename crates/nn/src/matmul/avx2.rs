@@ -48,7 +48,13 @@ pub(super) unsafe fn bcast_gemm(
         let nchunks = n.div_ceil(NC);
         let chunk = n.div_ceil(nchunks).next_multiple_of(NR);
         let blocks = m.div_ceil(MR);
-        let pa = lines(&mut s.a, blocks * MR * kcmax);
+        // An `A` larger than L2 with one chunk of `B` (CQL's 7 936-row
+        // products) is packed block by block just before the block's tiles,
+        // so the packed block stays in L1, and the next block's lines are
+        // asked for while these tiles run (CQL 77 → 83 % of the sgemm peak,
+        // measured); otherwise all of `A` once per pass.
+        let whole_a = nchunks > 1 || m * k <= L2_FLOATS;
+        let pa = lines(&mut s.a, if whole_a { blocks } else { 1 } * MR * kcmax);
         let pb = lines(&mut s.b, kcmax * chunk);
         for (p0, kc) in balanced(k, kpasses) {
             let load_c = accumulate || p0 > 0;
@@ -60,10 +66,14 @@ pub(super) unsafe fn bcast_gemm(
             // gradients, measured; 10 % slower at `k` = 14, too short to
             // hide the fetch).
             let prefetch_c = !load_c && m * n > L2_FLOATS && kc >= 64;
-            for ib in 0..blocks {
-                let i = ib * MR;
-                // SAFETY: inside `a` (caller) and the scratch.
-                unsafe { pack_a(a, i, (m - i).min(MR), p0, kc, pa.add(ib * MR * kc)) };
+            // SAFETY: inside the scratch, which holds `blocks` or one block.
+            let block = |ib: usize| unsafe { pa.add(if whole_a { ib * MR * kc } else { 0 }) };
+            if whole_a {
+                for ib in 0..blocks {
+                    let i = ib * MR;
+                    // SAFETY: inside `a` (caller) and the scratch.
+                    unsafe { pack_a(a, i, (m - i).min(MR), p0, kc, block(ib)) };
+                }
             }
             for j0 in (0..n).step_by(chunk) {
                 let nc = (n - j0).min(chunk);
@@ -73,15 +83,26 @@ pub(super) unsafe fn bcast_gemm(
                 }
                 for ib in 0..blocks {
                     let i = ib * MR;
+                    if !whole_a {
+                        // SAFETY: inside `a` (caller) and the scratch.
+                        unsafe { pack_a(a, i, (m - i).min(MR), p0, kc, block(ib)) };
+                    }
+                    let panels = nc.div_ceil(NR);
                     for (q, jj) in (0..nc).step_by(NR).enumerate() {
                         let j = j0 + jj;
+                        if !whole_a && i + MR < m {
+                            // SAFETY: a hint inside `a` (caller).
+                            unsafe {
+                                prefetch_a(a, i + MR, (m - i - MR).min(MR), p0, kc, q, panels)
+                            };
+                        }
                         // SAFETY: the tile is inside `c`, the packed block and
                         // panel hold `kc × MR` and `kc × NR` floats, the bias
                         // `n` from `j`.
                         unsafe {
                             kernel(
                                 kc,
-                                pa.add(ib * MR * kc),
+                                block(ib),
                                 pb.add(q * kc * NR),
                                 c.add(i * ldc + j),
                                 ldc,
@@ -195,6 +216,42 @@ unsafe fn kernel(
         if !full {
             for r in 0..rows {
                 std::ptr::copy_nonoverlapping(dst.add(r * NR), c.add(r * ldc), cols);
+            }
+        }
+    }
+}
+
+/// Asks for part `part` of `parts` of the cache lines that [`pack_a`] will
+/// read for rows `i0 .. i0 + rows` (a hint: no value changes), so the next
+/// block's `A` arrives while this one's tiles run.
+///
+/// # Safety
+/// The source elements inside `a`'s allocation.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn prefetch_a(
+    a: Raw,
+    i0: usize,
+    rows: usize,
+    p0: usize,
+    kc: usize,
+    part: usize,
+    parts: usize,
+) {
+    // SAFETY (whole body): addresses as promised by the caller.
+    unsafe {
+        let src = a.ptr.add(i0 * a.rs + p0 * a.cs);
+        let fetch = |x: *const f32| _mm_prefetch::<_MM_HINT_T0>(x.cast());
+        if a.cs == 1 {
+            let per_row = kc.div_ceil(16);
+            let total = rows * per_row;
+            for line in total * part / parts..total * (part + 1) / parts {
+                let (r, l) = (line / per_row, line % per_row);
+                fetch(src.add(r * a.rs + (l * 16).min(kc - 1)));
+            }
+        } else if a.rs == 1 {
+            for p in kc * part / parts..kc * (part + 1) / parts {
+                fetch(src.add(p * a.cs));
+                fetch(src.add(p * a.cs + rows - 1));
             }
         }
     }
