@@ -244,9 +244,14 @@ unsafe fn prefetch_a(
         if a.cs == 1 {
             let per_row = kc.div_ceil(16);
             let total = rows * per_row;
-            for line in total * part / parts..total * (part + 1) / parts {
-                let (r, l) = (line / per_row, line % per_row);
+            let (from, to) = (total * part / parts, total * (part + 1) / parts);
+            let (mut r, mut l) = (from / per_row, from % per_row);
+            for _ in from..to {
                 fetch(src.add(r * a.rs + (l * 16).min(kc - 1)));
+                l += 1;
+                if l == per_row {
+                    (r, l) = (r + 1, 0);
+                }
             }
         } else if a.rs == 1 {
             for p in kc * part / parts..kc * (part + 1) / parts {
