@@ -33,9 +33,13 @@ use crate::nets::{ParamVector, Trained, check_hidden, check_lr, mlp, twin_min};
 
 const NAME: &str = "CQL";
 
-/// CQL's hyperparameters; the defaults are the authors' for the Gym
+/// CQL's hyperparameters. The penalty's are the authors' for the Gym
 /// locomotion tasks (their README's `min_q_weight=5.0`,
-/// `policy_lr=1e-4`, `lagrange_thresh=-1`; `cql_mujoco_new.py`).
+/// `policy_lr=1e-4`, `lagrange_thresh=-1`; `cql_mujoco_new.py`); the
+/// schedule is CORL's (no warm-up, every loss from the networks at the
+/// iteration's start; `bc_steps` gives the authors' warm-up), and the
+/// networks start from PyTorch's default initialisation, as every agent's
+/// (the authors use rlkit's fan-in one, CORL orthogonal critics).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CqlConfig {
@@ -77,9 +81,9 @@ pub struct CqlConfig {
     /// (the authors' `policy_eval_start`, 40 000 in their code); unset (the
     /// default), it climbs Q from the first step, as CORL's `bc_steps = 0`.
     /// The authors count from 1, so their 40 000 is `bc_steps = 39999`;
-    /// their likelihood also clamps log σ at −5 (ours, CORL's, at −20) and
-    /// the mean at ±9 (ours not), which matters only where cloning a
-    /// near-deterministic batch drives σ down.
+    /// their policy also clamps log σ at −5 (ours, CORL's, at −20) and
+    /// their likelihood the mean at ±9 (ours not), which matters only
+    /// where σ falls below e⁻⁵, as when cloning a near-deterministic batch.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bc_steps: Option<u64>,
 }
@@ -196,7 +200,11 @@ pub(crate) fn conservative_penalty(
     total / b as f64
 }
 
-/// A tanh-Gaussian policy's sample for every row of an input.
+/// A tanh-Gaussian policy's sample for every row of an input. Its
+/// log-densities are those of tanh(u) = a/m, on the policy's [−1, 1]
+/// scale, where the authors' code (rlkit's policy acts in [−1, 1], its
+/// `NormalizedBoxEnv` rescales) and CORL's take them: the entropy target
+/// −dim(A), the penalty and the backup then do not depend on the bound m.
 #[derive(Clone, Debug, Default)]
 struct Draw {
     mu: Matrix<f32>,
@@ -222,7 +230,17 @@ impl Draw {
             *e = rng.sample::<f64, _>(StandardNormal) as f32;
         }
         self.head = SquashedGaussian::sample(&self.mu, &self.log_std, &self.noise, max_action);
+        let to_unit_scale = log_volume(a, max_action);
+        for lp in &mut self.head.log_prob {
+            *lp += to_unit_scale;
+        }
     }
+}
+
+/// `A·log m`: what turns a log-density over actions in [−m, m]^A into one
+/// over the policy's [−1, 1]^A (0 for m = 1).
+fn log_volume(action_dim: usize, max_action: f64) -> f64 {
+    action_dim as f64 * libm::log(max_action)
 }
 
 /// CQL: a tanh-Gaussian policy `s ↦ [μ, log σ]`, twin critics Q₁, Q₂ on
@@ -456,11 +474,12 @@ impl Cql {
         {
             *g -= d / b as f32;
         }
+        let to_unit_scale = log_volume(self.dims.action_dim, self.dims.max_action);
         let loss: f64 = head
             .log_prob
             .iter()
             .zip(&log_likelihood)
-            .map(|(lp, ll)| alpha * lp - ll)
+            .map(|(lp, ll)| alpha * lp - (ll + to_unit_scale))
             .sum();
         self.learn_policy();
         loss / b as f64
@@ -558,8 +577,8 @@ impl Cql {
             &self.next_n.head.action,
         ];
         stack_rows(&parts, &mut self.stacked_action);
-        // The uniform density on [−m, m]^A: (2m)^−A.
-        let uniform = -(a as f64) * libm::log(2.0 * max);
+        // The uniform density on [−m, m]^A, on the [−1, 1] scale: 2^−A.
+        let uniform = -(a as f64) * libm::log(2.0 * max) + log_volume(a, max);
         self.log_density.clear();
         self.log_density.resize(n * b, uniform);
         self.log_density
@@ -863,6 +882,29 @@ mod tests {
         // positive and Adam's first step is −lr.
         assert!(lp - 2.0 < 0.0, "mean log π = {lp}");
         assert!((moved + 1e-4).abs() < 1e-8, "log α_H = {moved}");
+    }
+
+    #[test]
+    fn log_densities_are_on_the_unit_scale_whatever_the_bound() {
+        // The same draws with bounds 1 and 3: the actions scale, the
+        // log-densities (of a/m) are the same bits.
+        let out = Matrix::from_fn(5, 4, |i, j| ((i * 4 + j) as f32 * 0.61).sin());
+        let mut draws = [Draw::default(), Draw::default()];
+        for (draw, m) in draws.iter_mut().zip([1.0, 3.0]) {
+            let mut rng = rngs(7).0;
+            draw.sample(&out, m, &mut rng);
+        }
+        let [one, three] = &draws;
+        assert_eq!(one.head.log_prob, three.head.log_prob);
+        for (a1, a3) in one
+            .head
+            .action
+            .as_slice()
+            .iter()
+            .zip(three.head.action.as_slice())
+        {
+            assert!((3.0 * a1 - a3).abs() < 1e-6, "{a1} vs {a3}");
+        }
     }
 
     #[test]

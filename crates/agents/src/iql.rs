@@ -68,7 +68,11 @@ pub struct IqlConfig {
     /// batch's units (true, as the paper's locomotion runs). The authors'
     /// formula counts the batch's unfinished last trajectory, so a batch
     /// whose whole episodes all return alike gets its c from that one.
-    /// False: `exp(β·(Q − V))` on the raw rewards.
+    /// The authors scale only their locomotion tasks (HalfCheetah, Hopper,
+    /// Walker2d); batchrl scales every task by default, so that β = 3 keeps
+    /// the meaning it was tuned with whatever a task's reward scale.
+    /// False: `exp(β·(Q − V))` on the raw rewards, the authors' choice for
+    /// their other tasks.
     pub normalize_rewards: bool,
     /// The policy's parameterisation (Gaussian, as the authors').
     pub policy: IqlPolicy,
