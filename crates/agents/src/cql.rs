@@ -63,6 +63,13 @@ pub struct CqlConfig {
     /// Subtract `α log π(a′|s′)` in the critics' target (false: the
     /// authors' `deterministic_backup=True`, CORL's `backup_entropy=False`).
     pub backup_entropy: bool,
+    /// The max backup (the authors' `max_q_backup`, CORL's
+    /// `cql_max_target_backup`): each target critic's largest value over
+    /// n fresh actions from π(·|s′), then the smaller of the two, the
+    /// authors' order (false, as theirs: one action). It takes no entropy
+    /// term, as theirs, so it excludes `backup_entropy`.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub max_backup: bool,
     /// γ: discount (0.99).
     pub gamma: f64,
     /// τ: Polyak rate of the target critics (0.005).
@@ -97,6 +104,7 @@ impl Default for CqlConfig {
             temperature: 1.0,
             entropy_alpha: None,
             backup_entropy: false,
+            max_backup: false,
             gamma: 0.99,
             tau: 0.005,
             batch_size: 256,
@@ -153,6 +161,13 @@ impl CqlConfig {
                 "must be non-negative",
             )?;
         }
+        require(
+            !(self.max_backup && self.backup_entropy),
+            NAME,
+            "max_backup",
+            self.max_backup,
+            "excludes backup_entropy (a max backup takes no entropy term)",
+        )?;
         common_checks(NAME, self.gamma, self.tau, self.batch_size)?;
         check_lr(NAME, "policy_lr", self.policy_lr)?;
         check_lr(NAME, "critic_lr", self.critic_lr)?;
@@ -237,6 +252,15 @@ impl Draw {
     }
 }
 
+/// The max backup's value per state: `min_i max_k Q′_i(s′, a′_k)` over
+/// the `n` rows per state of `q1` and `q2`, each state's consecutive.
+fn max_backup_values(q1: &[f32], q2: &[f32], n: usize, out: &mut Vec<f64>) {
+    let max = |q: &[f32]| q.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    out.clear();
+    let rows = q1.chunks_exact(n).zip(q2.chunks_exact(n));
+    out.extend(rows.map(|(a, b)| f64::from(max(a).min(max(b)))));
+}
+
 /// `A·log m`: what turns a log-density over actions in [−m, m]^A into one
 /// over the policy's [−1, 1]^A (0 for m = 1).
 fn log_volume(action_dim: usize, max_action: f64) -> f64 {
@@ -261,12 +285,16 @@ pub struct Cql {
     iterations: u64,
     batch: MiniBatch,
     /// π(·|s′) for the target; π(·|s) and π(·|s′) n times per state for the
-    /// penalty; π(·|s) for the policy's step.
+    /// penalty; π(·|s′) n times per state for the max backup; π(·|s) for
+    /// the policy's step.
     next: Draw,
     current_n: Draw,
     next_n: Draw,
+    backup: Draw,
     policy: Draw,
     state_n: Matrix<f32>,
+    next_state_n: Matrix<f32>,
+    backup_value: Vec<f64>,
     /// The policy's outputs `[μ | log σ]` on s and s′, each row n times.
     current_out_n: Matrix<f32>,
     next_out_n: Matrix<f32>,
@@ -331,8 +359,11 @@ impl Cql {
             next: Draw::default(),
             current_n: Draw::default(),
             next_n: Draw::default(),
+            backup: Draw::default(),
             policy: Draw::default(),
             state_n: Matrix::default(),
+            next_state_n: Matrix::default(),
+            backup_value: Vec::new(),
             current_out_n: Matrix::default(),
             next_out_n: Matrix::default(),
             uniform: Matrix::default(),
@@ -372,20 +403,37 @@ impl Cql {
         }
     }
 
-    /// The critics' target `y = r + not_done·γ·(min_i Q′_i(s′, a′) [− α_H log π(a′|s′)])`, a′ ~ π(·|s′).
+    /// The critics' target `y = r + not_done·γ·(min_i Q′_i(s′, a′) [− α_H log π(a′|s′)])`,
+    /// a′ ~ π(·|s′); with the max backup, `y = r + not_done·γ·min_i max_k Q′_i(s′, a′_k)`.
     fn critic_target(&mut self, alpha: f64) {
         let b = &self.batch;
-        let inputs = [&b.next_state, &self.next.head.action];
-        let q1 = self.critic1.target().forward(&inputs);
-        self.q1.copy_from(q1);
-        let q2 = self.critic2.target().forward(&inputs);
-        let gamma = self.config.gamma;
-        self.target.resize(b.len(), 1);
-        for i in 0..b.len() {
-            let mut v = f64::from(self.q1.get(i, 0).min(q2.get(i, 0)));
-            if self.config.backup_entropy {
-                v -= alpha * self.next.head.log_prob[i];
+        if self.config.max_backup {
+            let (n, max) = (self.config.n_actions, self.dims.max_action);
+            self.backup.sample(&self.next_out_n, max, &mut self.rng);
+            repeat_rows(&b.next_state, n, &mut self.next_state_n);
+            let inputs = [&self.next_state_n, &self.backup.head.action];
+            let q1 = self.critic1.target().forward(&inputs);
+            self.q1.copy_from(q1);
+            let q2 = self.critic2.target().forward(&inputs);
+            let (q1, q2) = (self.q1.as_slice(), q2.as_slice());
+            max_backup_values(q1, q2, n, &mut self.backup_value);
+        } else {
+            let inputs = [&b.next_state, &self.next.head.action];
+            let q1 = self.critic1.target().forward(&inputs);
+            self.q1.copy_from(q1);
+            let q2 = self.critic2.target().forward(&inputs);
+            self.backup_value.clear();
+            for (i, (&q1, &q2)) in self.q1.as_slice().iter().zip(q2.as_slice()).enumerate() {
+                let mut v = f64::from(q1.min(q2));
+                if self.config.backup_entropy {
+                    v -= alpha * self.next.head.log_prob[i];
+                }
+                self.backup_value.push(v);
             }
+        }
+        let (b, gamma) = (&self.batch, self.config.gamma);
+        self.target.resize(b.len(), 1);
+        for (i, &v) in self.backup_value.iter().enumerate() {
             let y = f64::from(b.reward.get(i, 0)) + f64::from(b.not_done.get(i, 0)) * gamma * v;
             self.target.set(i, 0, y as f32);
         }
@@ -673,9 +721,12 @@ impl Agent for Cql {
         // (s′, a′); the policy step: both critics forward and back to a,
         // the policy back; each critic forward and backward over the
         // (1 + 3n)·b stacked pairs.
+        // (1 + 3n)·b stacked pairs. The max backup evaluates the target
+        // critics on n actions per s′ instead of one.
         let stacked = (1 + 3 * n) * b;
+        let backup = if self.config.max_backup { n * b } else { b };
         actor.forward_flops(3 * b)
-            + 2.0 * critic.forward_flops(b)
+            + 2.0 * critic.forward_flops(backup)
             + 2.0 * (critic.forward_flops(b) + critic.backward_inputs_flops(b))
             + actor.backward_params_flops(b)
             + 2.0 * (critic.forward_flops(stacked) + critic.backward_params_flops(stacked))
@@ -885,6 +936,48 @@ mod tests {
     }
 
     #[test]
+    fn the_max_backup_takes_each_critics_max_then_the_smaller() {
+        // Two states, n = 3: max Q′₁ = [2, 5], max Q′₂ = [4, 1].
+        let q1 = [1.0f32, 2.0, -3.0, 5.0, 0.0, 4.0];
+        let q2 = [4.0f32, -1.0, 3.5, 0.5, 1.0, -2.0];
+        let mut v = Vec::new();
+        max_backup_values(&q1, &q2, 3, &mut v);
+        assert_eq!(v, [2.0, 1.0]);
+        // In the agent: with τ = 0 the target critics stay as they were,
+        // and the target is r + not_done·γ·v from the backup's draws.
+        let config = CqlConfig {
+            max_backup: true,
+            n_actions: 4,
+            hidden: vec![32, 32],
+            batch_size: 16,
+            ..CqlConfig::default()
+        };
+        let mut agent = Cql::new(config, DIMS, 5).unwrap();
+        agent.config.tau = 0.0;
+        let data = testutil::data();
+        for _ in 0..3 {
+            agent.train(&data);
+        }
+        let b = agent.batch.clone();
+        let mut s_n = Matrix::default();
+        repeat_rows(&b.next_state, 4, &mut s_n);
+        let inputs = [&s_n, &agent.backup.head.action];
+        let q1 = agent.critic1.target().forward(&inputs).clone();
+        let q2 = agent.critic2.target().forward(&inputs).clone();
+        max_backup_values(q1.as_slice(), q2.as_slice(), 4, &mut v);
+        for (i, v) in v.iter().enumerate() {
+            let y = f64::from(b.reward.get(i, 0)) + f64::from(b.not_done.get(i, 0)) * 0.99 * v;
+            assert_eq!(agent.target.get(i, 0), y as f32, "row {i}");
+        }
+        let both = CqlConfig {
+            max_backup: true,
+            backup_entropy: true,
+            ..CqlConfig::default()
+        };
+        assert!(both.validate().is_err());
+    }
+
+    #[test]
     fn log_densities_are_on_the_unit_scale_whatever_the_bound() {
         // The same draws with bounds 1 and 3: the actions scale, the
         // log-densities (of a/m) are the same bits.
@@ -912,10 +1005,12 @@ mod tests {
         let other = crate::Iql::new(crate::IqlConfig::default(), DIMS, 0).unwrap();
         // The warm-up ends after the checkpoint: the restored iteration
         // count decides when.
-        for (lagrange_threshold, bc_steps) in [(None, None), (Some(1.0), Some(70))] {
+        let runs = [(None, None, false), (Some(1.0), Some(70), true)];
+        for (lagrange_threshold, bc_steps, max_backup) in runs {
             let config = CqlConfig {
                 lagrange_threshold,
                 bc_steps,
+                max_backup,
                 hidden: vec![32, 32],
                 batch_size: 32,
                 ..CqlConfig::default()
@@ -945,9 +1040,10 @@ mod tests {
         );
         // No warm-up, and none written out: the configs of runs made before
         // the setting existed are still the default's.
-        assert_eq!(c.bc_steps, None);
+        assert_eq!((c.bc_steps, c.max_backup), (None, false));
         let json = serde_json::to_value(&c).unwrap();
         assert!(json.get("bc_steps").is_none(), "{json}");
+        assert!(json.get("max_backup").is_none(), "{json}");
         let e = Cql::new(CqlConfig { n_actions: 0, ..c }, DIMS, 0)
             .err()
             .unwrap()
