@@ -28,6 +28,31 @@ pub struct EvalConfig {
     pub gamma: f64,
     /// Training iterations per logged loss: the mean over each window (1000).
     pub loss_every: u64,
+    /// Where value estimates and true values draw their pairs on a
+    /// concurrent batch (other batches: the same either way).
+    #[serde(skip_serializing_if = "PairSource::is_batch")]
+    pub pairs: PairSource,
+}
+
+/// The transitions a value estimate's and a true value's pairs are drawn
+/// from. They differ only on a concurrent batch, whose agent trains on a
+/// growing prefix of the behavioural buffer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PairSource {
+    /// The whole batch, SPEC.md §5's "sampled from the batch": one
+    /// distribution of pairs at every evaluation (the default).
+    #[default]
+    Batch,
+    /// The prefix the agent has trained on so far, the buffer as it stood
+    /// (at iteration 0, the one its first iteration samples).
+    Seen,
+}
+
+impl PairSource {
+    fn is_batch(&self) -> bool {
+        *self == PairSource::Batch
+    }
 }
 
 impl Default for EvalConfig {
@@ -40,6 +65,7 @@ impl Default for EvalConfig {
             mc_samples: 100,
             gamma: 0.99,
             loss_every: 1000,
+            pairs: PairSource::Batch,
         }
     }
 }
@@ -150,16 +176,26 @@ impl Evaluator {
         episode_returns(&mut self.returns_env, agent, &seeds)
     }
 
-    fn draw(&mut self, batch: &BatchFile, n: usize) -> Vec<usize> {
-        let len = batch.buffer().len();
+    /// `n` indices drawn uniformly from the batch's first `len` transitions.
+    fn draw(&mut self, len: usize, n: usize) -> Vec<usize> {
         (0..n).map(|_| self.rng.random_range(0..len)).collect()
     }
 
     /// Mean of the agent's Q(s, a) over `value_samples` pairs drawn from the
-    /// batch (`None` for agents without a critic; the pairs are drawn anyway,
-    /// so every agent's evaluations see the same pairs).
-    pub fn value_estimate(&mut self, agent: &mut dyn Agent, batch: &BatchFile) -> Option<f64> {
-        let idx = self.draw(batch, self.config.value_samples);
+    /// batch's first `len` transitions (`None` for agents without a critic;
+    /// the pairs are drawn anyway, so every agent's evaluations see the same
+    /// pairs).
+    ///
+    /// # Panics
+    /// If `len` is 0 or exceeds the batch.
+    pub fn value_estimate(
+        &mut self,
+        agent: &mut dyn Agent,
+        batch: &BatchFile,
+        len: usize,
+    ) -> Option<f64> {
+        assert!(len <= batch.buffer().len(), "pairs beyond the batch");
+        let idx = self.draw(len, self.config.value_samples);
         let b = batch.buffer();
         self.s.resize(idx.len(), b.obs_dim());
         self.a.resize(idx.len(), b.action_dim());
@@ -172,7 +208,7 @@ impl Evaluator {
     }
 
     /// The Monte Carlo true value (SPEC.md §5): `mc_samples` pairs drawn from
-    /// the batch; each pair's physics state is restored (with its step index,
+    /// the batch's first `len` transitions; each pair's physics state is restored (with its step index,
     /// so the time limit stays `max_steps − t` away), its action taken, then the
     /// current policy followed to a terminal or the time limit; the discounted
     /// return, all pairs rolled out side by side.
@@ -183,8 +219,10 @@ impl Evaluator {
         &mut self,
         agent: &mut dyn Agent,
         batch: &BatchFile,
+        len: usize,
     ) -> Result<MonteCarlo, ProtocolError> {
-        let idx = self.draw(batch, self.config.mc_samples);
+        assert!(len <= batch.buffer().len(), "pairs beyond the batch");
+        let idx = self.draw(len, self.config.mc_samples);
         self.true_value_of(agent, batch, &idx)
     }
 

@@ -15,7 +15,7 @@ use crate::mcap_log::{
     BatchInfo, BehavioralReturn, EvalReturn, LogError, RunLog, RunMeta, TrainLoss, TrueValue,
     ValueEstimate,
 };
-use crate::protocol::{EvalConfig, Evaluator, ProtocolError};
+use crate::protocol::{EvalConfig, Evaluator, PairSource, ProtocolError};
 
 /// Everything that determines one run.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -276,16 +276,18 @@ pub fn execute(
                     })?;
                 }
             }
+            let pairs = pair_source_len(cfg.pairs, &schedule, &batch, 0);
             let r = evaluate_returns(
                 &mut evaluator,
                 agent.as_mut(),
-                &batch,
+                (&batch, pairs),
                 true_values,
                 0,
                 &mut log,
             )?;
             last_return = Some(r);
-            log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, 0))?;
+            let q = value_estimate(&mut evaluator, agent.as_mut(), (&batch, pairs), 0);
+            log.log(&q)?;
             log.flush()?;
             (log, 0)
         }
@@ -325,14 +327,16 @@ pub fn execute(
             loss_sums.clear();
         }
         let eval_started = std::time::Instant::now();
+        let pairs = pair_source_len(cfg.pairs, &schedule, &batch, i);
         if i % cfg.value_every == 0 {
-            log.log(&value_estimate(&mut evaluator, agent.as_mut(), &batch, i))?;
+            let q = value_estimate(&mut evaluator, agent.as_mut(), (&batch, pairs), i);
+            log.log(&q)?;
         }
         if i % cfg.every == 0 || i == total {
             last_return = Some(evaluate_returns(
                 &mut evaluator,
                 agent.as_mut(),
-                &batch,
+                (&batch, pairs),
                 true_values,
                 i,
                 &mut log,
@@ -366,12 +370,22 @@ pub fn execute(
 pub const NO_TRUE_VALUE: &str = "skipped: the batch has no physics state (a dataset without \
      infos/qpos and infos/qvel), so no Monte Carlo true value can be rolled out";
 
-/// Logs the return and, when `true_values`, the Monte Carlo true value at
-/// iteration `i`; returns the mean return.
+/// How many of the batch's first transitions iteration `i`'s value
+/// estimate and true value draw their pairs from.
+fn pair_source_len(source: PairSource, schedule: &Schedule, batch: &BatchFile, i: u64) -> usize {
+    match source {
+        PairSource::Batch => batch.buffer().len(),
+        PairSource::Seen => schedule.prefix(i),
+    }
+}
+
+/// Logs the return and, when `true_values`, the Monte Carlo true value on
+/// pairs from the batch's first `len` transitions at iteration `i`;
+/// returns the mean return.
 fn evaluate_returns(
     evaluator: &mut Evaluator,
     agent: &mut dyn Agent,
-    batch: &BatchFile,
+    (batch, len): (&BatchFile, usize),
     true_values: bool,
     i: u64,
     log: &mut RunLog,
@@ -387,7 +401,7 @@ fn evaluate_returns(
     if !true_values {
         return Ok(mean);
     }
-    let mc = evaluator.true_value(agent, batch)?;
+    let mc = evaluator.true_value(agent, batch, len)?;
     log.log(&TrueValue {
         iteration: i,
         mc_mean: mc.mean,
@@ -400,10 +414,10 @@ fn evaluate_returns(
 fn value_estimate(
     evaluator: &mut Evaluator,
     agent: &mut dyn Agent,
-    batch: &BatchFile,
+    (batch, len): (&BatchFile, usize),
     i: u64,
 ) -> ValueEstimate {
-    let q = evaluator.value_estimate(agent, batch);
+    let q = evaluator.value_estimate(agent, batch, len);
     ValueEstimate {
         iteration: i,
         q_mean: q.unwrap_or(f64::NAN),

@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use agents::{AgentConfig, BcConfig, Dims};
 use batch_gen::{BatchCell, BatchFile, BatchKind, Cache, Silent};
 use eval::mcap_log::RunLogReader;
-use eval::protocol::{EvalConfig, Evaluator};
+use eval::protocol::{EvalConfig, Evaluator, PairSource};
 use eval::run::{Outcome, RunConfig, execute};
 
 /// Runs `config` to its end (no stop, no status), logging to `log` with
@@ -100,6 +100,7 @@ fn smoke_eval() -> EvalConfig {
         mc_samples: 5,
         gamma: 0.99,
         loss_every: 100,
+        ..EvalConfig::default()
     }
 }
 
@@ -243,5 +244,82 @@ fn an_offline_ddpg_on_a_concurrent_batch_is_not_the_behavioural_agent() {
         r.eval_return[0].mean, r.behavioral_return[0].mean,
         "the offline agent starts as the behavioural agent"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A small concurrent Pendulum batch: 3 episodes of 200 steps.
+fn concurrent_batch(cache: &Cache, seed: u64) -> PathBuf {
+    let behavioral = batch_gen::BehavioralConfig {
+        steps: 600,
+        start_steps: Some(200),
+        eval_every: 200,
+        eval_episodes: 2,
+        ..Default::default()
+    };
+    let cell = BatchCell {
+        env: "Pendulum-v0".into(),
+        seed,
+        kind: BatchKind::Concurrent { behavioral },
+    };
+    cache.generate(&cell, &Silent).unwrap()
+}
+
+/// With `pairs = "seen"` the value estimate and the true value at iteration
+/// 0 of a concurrent run are drawn from the first episode's transitions,
+/// what the first iterations train on; by default from the whole buffer.
+/// Both are replayed here by hand, in the run's order of draws.
+#[test]
+fn on_a_concurrent_batch_seen_pairs_come_from_the_trained_prefix() {
+    use agents::DdpgConfig;
+    let dir = temp("seen-pairs");
+    let cache = Cache::new(dir.join("batches"));
+    let path = concurrent_batch(&cache, 2);
+    let batch = BatchFile::open(&path).unwrap();
+    let first = batch.header().schedule[0].0 as usize;
+    assert!(first > 0 && first < batch.buffer().len(), "{first}");
+    let dims = Dims {
+        state_dim: 3,
+        action_dim: 1,
+        max_action: 2.0,
+    };
+    for (pairs, len) in [
+        (PairSource::Seen, first),
+        (PairSource::Batch, batch.buffer().len()),
+    ] {
+        let config = RunConfig {
+            batch_kind: "concurrent".into(),
+            label: "DDPG".into(),
+            agent: AgentConfig::Ddpg(DdpgConfig::default()),
+            seed: 2,
+            eval: EvalConfig {
+                pairs,
+                ..smoke_eval()
+            },
+            ..run_config(path.clone())
+        };
+        let log = dir.join(format!("{pairs:?}.mcap"));
+        run_to_end(&config, &log, &dir.join("run.ckpt"));
+        let r = RunLogReader::open(&log).unwrap();
+        let seed = eval::run::agent_seed(&config.agent, config.seed);
+        let mut agent = config.agent.build(dims, seed).unwrap();
+        let mut evaluator = Evaluator::new("Pendulum-v0", config.seed, &config.eval).unwrap();
+        evaluator.returns(agent.as_mut());
+        let mc = evaluator.true_value(agent.as_mut(), &batch, len).unwrap();
+        let q = evaluator
+            .value_estimate(agent.as_mut(), &batch, len)
+            .unwrap();
+        assert_eq!(r.true_value[0].mc_mean, mc.mean, "{pairs:?}");
+        assert_eq!(r.value_estimate[0].q_mean, q, "{pairs:?}");
+        // The other source's pairs give other numbers: the check has power.
+        let other = if len == first {
+            batch.buffer().len()
+        } else {
+            first
+        };
+        let mut evaluator = Evaluator::new("Pendulum-v0", config.seed, &config.eval).unwrap();
+        evaluator.returns(agent.as_mut());
+        let mc_other = evaluator.true_value(agent.as_mut(), &batch, other).unwrap();
+        assert_ne!(r.true_value[0].mc_mean, mc_other.mean, "{pairs:?}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use agents::AgentConfig;
 use batch_gen::{BATCH_KINDS, BatchKind, BehavioralConfig, DatasetCell, DatasetSource};
-use eval::protocol::EvalConfig;
+use eval::protocol::{EvalConfig, PairSource};
 use serde::{Deserialize, Deserializer};
 use toml::Spanned;
 
@@ -144,6 +144,7 @@ struct EvalParams {
     mc_samples: Option<Spanned<usize>>,
     gamma: Option<Spanned<f64>>,
     loss_every: Option<Spanned<u64>>,
+    pairs: Option<Spanned<PairSource>>,
 }
 
 /// Overrides of the batch parameters.
@@ -918,6 +919,7 @@ fn resolve_eval(
     set!(mc_samples);
     set!(gamma);
     set!(loss_every);
+    set!(pairs);
     e.check().map_err(|(key, reason)| {
         ctx.err(
             spans.get(key).cloned().unwrap_or(0..0),
