@@ -147,6 +147,34 @@ fn a_rerun_with_another_config_is_refused_naming_the_cell_and_keys() {
     let o = run(&spec, &out, &cache);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
     assert!(text(&o.stderr).contains("iterations: 40 → 60"));
+
+    // A begun cell (a checkpoint, no done marker) is refused as well: its
+    // checkpoint could not resume under another config.
+    std::fs::remove_file(&marker).unwrap();
+    let ckpt = out.join("checkpoints/Pendulum-v0/random/BC/seed0.ckpt");
+    std::fs::create_dir_all(ckpt.parent().unwrap()).unwrap();
+    std::fs::write(&ckpt, b"not a checkpoint").unwrap();
+    std::fs::write(&spec, SPEC.replace("lr = 0.001", "lr = 0.002")).unwrap();
+    let o = run(&spec, &out, &cache);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("BC/seed0: ") && err.contains("lr: 0.001 → 0.002"),
+        "{err}"
+    );
+    // Under its own config it resumes; a checkpoint that is none is moved
+    // aside and the run starts again.
+    std::fs::write(&spec, SPEC).unwrap();
+    let err = assert_ok(&run(&spec, &out, &cache));
+    assert!(
+        err.contains("(1 to do)") && err.contains("moved aside"),
+        "{err}"
+    );
+    assert!(
+        out.join("checkpoints/Pendulum-v0/random/BC/seed0.ckpt.corrupt")
+            .is_file()
+    );
+    assert!(marker.is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use agents::{Agent, AgentConfig, Dims, Sampler};
 use batch_gen::{BatchFile, mean_std};
-use nn::Checkpoint;
+use nn::{Checkpoint, CheckpointError};
 
 use crate::mcap_log::{
     BatchInfo, BehavioralReturn, EvalReturn, LogError, RunLog, RunMeta, TrainLoss, TrueValue,
@@ -145,6 +145,28 @@ impl Schedule {
     }
 }
 
+/// The checkpoint at `path`; one that cannot be read as a checkpoint (cut
+/// short, overwritten, damaged) is moved aside to `<path>.corrupt`, said so,
+/// and `None` returned: the run starts again from iteration 0, which gives
+/// the uninterrupted run's numbers.
+fn load_or_set_aside(path: &Path) -> Result<Option<Checkpoint>, RunError> {
+    let e = match Checkpoint::load(path) {
+        Ok(ckpt) => return Ok(Some(ckpt)),
+        Err(CheckpointError::Io { source, .. }) => return Err(ckpt_err(path)(source.to_string())),
+        Err(e) => e,
+    };
+    let mut aside = path.as_os_str().to_owned();
+    aside.push(".corrupt");
+    let aside = PathBuf::from(aside);
+    std::fs::rename(path, &aside).map_err(|e| ckpt_err(path)(e.to_string()))?;
+    log::warn!(
+        "{}: {e}; moved aside to {}, running it again from the start",
+        path.display(),
+        aside.display()
+    );
+    Ok(None)
+}
+
 fn ckpt_err(path: &Path) -> impl Fn(String) -> RunError + '_ {
     move |message| RunError::Checkpoint {
         path: path.to_path_buf(),
@@ -226,9 +248,12 @@ pub fn execute(
     let mut last_return = None;
     let mut loss_sums: BTreeMap<&'static str, f64> = BTreeMap::new();
     let mut resumed = None;
-    if checkpoint_path.is_file() && log_path.is_file() {
-        let ckpt = Checkpoint::load(checkpoint_path)
-            .map_err(|e| ckpt_err(checkpoint_path)(e.to_string()))?;
+    let ckpt = if checkpoint_path.is_file() && log_path.is_file() {
+        load_or_set_aside(checkpoint_path)?
+    } else {
+        None
+    };
+    if let Some(ckpt) = ckpt {
         agent.restore(&ckpt)?;
         let rng = ckpt
             .metadata("eval_rng")

@@ -196,6 +196,31 @@ fn a_stopped_run_resumes_to_the_same_metrics() {
         payloads(&whole),
         "a resumed run's metrics differ"
     );
+
+    // A checkpoint cut short is moved aside and the run starts again from
+    // iteration 0, to the same metrics.
+    let stop = AtomicBool::new(false);
+    let (log, ckpt) = (dir.join("cut.mcap"), dir.join("cut.ckpt"));
+    execute(&config, &log, &ckpt, &stop, &mut |s| {
+        if s.iteration == 333 {
+            stop.store(true, Ordering::Relaxed);
+        }
+    })
+    .unwrap();
+    let len = std::fs::metadata(&ckpt).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&ckpt)
+        .unwrap()
+        .set_len(len / 2)
+        .unwrap();
+    assert_eq!(run_to_end(&config, &log, &ckpt), Outcome::Finished);
+    assert!(dir.join("cut.ckpt.corrupt").is_file());
+    assert_eq!(
+        payloads(&log),
+        payloads(&whole),
+        "a restarted run's metrics differ"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

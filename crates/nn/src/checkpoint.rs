@@ -240,18 +240,21 @@ impl Checkpoint {
     }
 
     /// Writes the checkpoint to `path` (through a temporary file renamed into
-    /// place, so a crash never leaves a truncated checkpoint).
+    /// place, so a crash never leaves a truncated checkpoint; a failed write,
+    /// a full disk's, removes the temporary file and keeps the old checkpoint).
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), CheckpointError> {
         let path = path.as_ref();
         let bytes = self.to_bytes()?;
         let mut tmp = path.as_os_str().to_owned();
         tmp.push(".tmp");
-        let io = |source| CheckpointError::Io {
+        let result = std::fs::write(&tmp, &bytes).and_then(|()| std::fs::rename(&tmp, path));
+        if result.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        result.map_err(|source| CheckpointError::Io {
             path: path.to_path_buf(),
             source,
-        };
-        std::fs::write(&tmp, &bytes).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
+        })
     }
 
     /// Reads a checkpoint from `path`.
@@ -283,6 +286,23 @@ mod tests {
         mse_grad(net.forward(&[x, a]), &target, &mut grad);
         net.backward(&grad);
         adam.step(net);
+    }
+
+    #[test]
+    fn a_failed_save_leaves_no_temporary_file() {
+        // A directory where the checkpoint should go: the rename fails, as a
+        // full disk's write would, and the temporary file must not stay.
+        let dir = std::env::temp_dir().join(format!("ckpt-failed-save-{}", std::process::id()));
+        let target = dir.join("run.ckpt");
+        std::fs::create_dir_all(target.join("occupied")).unwrap();
+        let mut ckpt = Checkpoint::new();
+        ckpt.insert_params("net", &net());
+        assert!(ckpt.save(&target).is_err());
+        assert!(
+            !dir.join("run.ckpt.tmp").exists(),
+            "the temporary file stayed"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -248,10 +248,11 @@ pub fn done_record(config: &RunConfig, log: &std::path::Path, eval_share: f64) -
     serde_json::to_string_pretty(&record).expect("JSON") + "\n"
 }
 
-/// The resolved config a finished run cell ran: from its done marker, or for
-/// a marker written before markers recorded it, from its log's metadata.
+/// The resolved config a run cell ran: from its done marker, or for a
+/// marker written before markers recorded it and for a begun run (no
+/// marker yet), from its log's metadata.
 fn recorded_config(cell: &Cell, config: &RunConfig, layout: &Layout) -> Option<serde_json::Value> {
-    let text = std::fs::read_to_string(&cell.done_marker).ok()?;
+    let text = std::fs::read_to_string(&cell.done_marker).unwrap_or_default();
     if let Ok(record) = serde_json::from_str::<serde_json::Value>(&text)
         && let Some(config) = record.get("config")
     {
@@ -268,18 +269,26 @@ fn recorded_config(cell: &Cell, config: &RunConfig, layout: &Layout) -> Option<s
     Some(run)
 }
 
-/// For a finished run cell whose recorded config differs from the spec's
-/// now: the differing keys, as `key: then → now`. `None` when it is not a
-/// finished run or nothing differs; a finished run whose config cannot be
-/// read at all is reported as such.
+/// For a run cell, finished or begun (a checkpoint to resume from), whose
+/// recorded config differs from the spec's now: the differing keys, as
+/// `key: then → now`. `None` when it is neither or nothing differs; a
+/// finished run whose config cannot be read at all is reported as such (a
+/// begun one whose log cannot be read starts again, so it is not).
 pub fn config_change(cell: &Cell, layout: &Layout) -> Option<Vec<String>> {
     let Work::Run(config) = &cell.work else {
         return None;
     };
-    if !is_done(cell) {
-        return None;
-    }
     let now = run_identity(config);
+    if !is_done(cell) {
+        let ckpt = layout.checkpoint(&config.env, &config.batch_kind, &config.label, config.seed);
+        if !ckpt.is_file() {
+            return None;
+        }
+        let then = recorded_config(cell, config, layout)?;
+        let mut changes = Vec::new();
+        diff("", &then, &now, &mut changes);
+        return (!changes.is_empty()).then_some(changes);
+    }
     let Some(then) = recorded_config(cell, config, layout) else {
         return Some(vec![format!(
             "the config it ran is not recorded (neither in {} nor in its log)",

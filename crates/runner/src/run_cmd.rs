@@ -219,9 +219,9 @@ fn refuse_stale(cells: &[Cell], layout: &Layout, shard: Option<Shard>) -> Result
     }
     let shown = stale.len().min(20);
     Err(CliError::BadInput(format!(
-        "{}: {} finished cells ran another config than the spec gives now (then → now):\n{}{}\n\
+        "{}: {} finished or begun cells ran another config than the spec gives now (then → now):\n{}{}\n\
          Run the changed spec into another results dir (--out), or delete these cells' \
-         results (cells/<id>.done and their runs/ logs) to run them again.",
+         results (cells/<id>.done, their runs/ logs and checkpoints/) to run them again.",
         layout.out.display(),
         stale.len(),
         stale[..shown].join("\n"),
@@ -293,11 +293,18 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
     let stop = stop_flag();
     let bars = Bars::new();
     let report = sweep::run(&cells, &layout, shard, jobs, timeout, &stop, &bars);
-    write_plan(&spec, &layout, &cells, timeout)?;
+    // The cells' own failures first: a full disk that failed them fails
+    // the plan's update too, and the user needs both.
+    let plan = write_plan(&spec, &layout, &cells, timeout);
+    let also = |plan: Result<(), CliError>| match plan {
+        Ok(()) => String::new(),
+        Err(e) => format!("\nand the plan could not be updated: {e}"),
+    };
     if report.interrupted {
         return Err(CliError::Failed(format!(
-            "interrupted: {} cells finished; run the same command again to resume",
-            report.ran
+            "interrupted: {} cells finished; run the same command again to resume{}",
+            report.ran,
+            also(plan)
         )));
     }
     if !report.failed.is_empty() {
@@ -307,11 +314,13 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
             .map(|(id, e)| format!("  {id}: {e}"))
             .collect();
         return Err(CliError::Failed(format!(
-            "{} cells failed:\n{}",
+            "{} cells failed:\n{}{}",
             report.failed.len(),
-            list.join("\n")
+            list.join("\n"),
+            also(plan)
         )));
     }
+    plan?;
     if cells.iter().all(cells::is_done) {
         finish(&layout)?;
     } else {
@@ -396,7 +405,7 @@ pub(crate) fn listing(spec: &Spec, layout: &Layout, cells: &[Cell], timeout: Dur
     if changed > 0 {
         let _ = writeln!(
             s,
-            "{changed} finished cells ran another config than the spec gives now: \
+            "{changed} finished or begun cells ran another config than the spec gives now: \
              `batchrl run` refuses them (it names the keys); use another --out"
         );
     }
