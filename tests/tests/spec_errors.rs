@@ -470,6 +470,36 @@ fn hostile_specs_are_refused_before_anything_is_written() {
             ],
         ),
         (
+            "vae-hidden-memory",
+            edit(9, "config = { vae_hidden = 1_000_000 }"),
+            vec![],
+            vec![
+                "vae-hidden-memory.toml:9:10",
+                "agents.config (BCQ)",
+                "BCQ on Pendulum-v0 needs about",
+                "this machine has",
+            ],
+        ),
+        (
+            "sampled-actions-memory",
+            edit(9, "config = { n_act = 100_000_000 }"),
+            vec![],
+            vec!["sampled-actions-memory.toml:9:10", "of memory"],
+        ),
+        (
+            "widths-memory",
+            edit(
+                9,
+                "config = { vae_hidden = 32 }\n[[agents]]\nname = \"TD3+BC\"\nconfig = { hidden = [200_000, 200_000] }",
+            ),
+            vec![],
+            vec![
+                "widths-memory.toml:12:10",
+                "agents.config (TD3+BC)",
+                "TiB of memory",
+            ],
+        ),
+        (
             "batch-size-huge",
             edit(9, "config = { batch_size = 1_000_000_000_000 }"),
             vec![],

@@ -23,6 +23,7 @@ mod cql;
 mod ddpg;
 mod dqn;
 mod ensemble;
+mod footprint;
 mod iql;
 mod nets;
 mod registry;

@@ -558,7 +558,10 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
         let json = serde_json::to_value(&settings)
             .map_err(|e| ctx.err(span.clone(), "agents.config", e))?;
         let config = AgentConfig::parse(&algo, json)
-            .map_err(|e| ctx.err(span, &format!("agents.config ({label})"), e))?;
+            .map_err(|e| ctx.err(span.clone(), &format!("agents.config ({label})"), e))?;
+        let tasks = envs.iter().map(|e| e.get_ref().as_str());
+        let tasks = tasks.chain(datasets.iter().map(|(_, d)| d.cell.env.as_str()));
+        check_agent_memory(&ctx, span, &label, &config, tasks)?;
         agents.push(AgentSpec { label, config });
     }
     if let Some(subset) = overrides.and_then(|o| o.agents.as_ref()) {
@@ -824,6 +827,44 @@ fn machine_memory() -> Option<u64> {
         .parse()
         .ok()?;
     Some(kib * 1024)
+}
+
+/// An agent whose networks and sampled products would not fit in this
+/// machine's memory on one of the spec's tasks is refused at plan time,
+/// with the size it would need, rather than aborting its runs.
+fn check_agent_memory<'a>(
+    ctx: &Ctx<'_>,
+    span: Range<usize>,
+    label: &str,
+    config: &AgentConfig,
+    tasks: impl Iterator<Item = &'a str>,
+) -> Result<(), CliError> {
+    let Some(have) = machine_memory() else {
+        return Ok(());
+    };
+    for env in tasks {
+        let spec = mjenv::make(env)?.spec().clone();
+        let dims = agents::Dims {
+            state_dim: spec.obs_dim,
+            action_dim: spec.act_dim,
+            max_action: spec.max_action(),
+        };
+        let need = config.memory_estimate(dims);
+        if need > have as f64 {
+            return Err(ctx.err(
+                span,
+                &format!("agents.config ({label})"),
+                format!(
+                    "{} on {env} needs about {} of memory for its networks and \
+                     sampled actions; this machine has {}",
+                    config.algo(),
+                    bytes_text(need),
+                    bytes_text(have as f64)
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Every batch, and every behavioural run's buffer, must fit: a count
