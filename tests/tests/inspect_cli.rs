@@ -136,10 +136,35 @@ fn inspect_tabulates_a_results_dir_and_describes_one_log() {
 }
 
 #[test]
+fn inspect_reads_a_results_dir_it_cannot_write() {
+    // summary.md cannot be written (here a directory stands in its way, as
+    // a read-only share would refuse it): the table is printed all the
+    // same, with a warning, exit 0.
+    let (dir, _) = synthetic("inspect-unwritable");
+    std::fs::create_dir_all(dir.join("summary.md").join("x")).unwrap();
+    let o = batchrl(&["inspect", arg(&dir)]);
+    let err = text(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(text(&o.stdout).starts_with("# synth / quick"));
+    assert!(
+        err.contains("warning") && err.contains("summary.md"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(dir.parent().unwrap().parent().unwrap());
+}
+
+#[test]
 fn plot_writes_png_and_svg_figures() {
     let (dir, _) = synthetic("plot");
 
+    // --out names a file in a directory that exists, as every --out.
     let png = dir.join("out").join("f.png");
+    bad(
+        &["plot", arg(&dir), "--out", arg(&png)],
+        "is not a directory",
+    );
+    assert!(!dir.join("out").exists(), "no directory made");
+    std::fs::create_dir(dir.join("out")).unwrap();
     ok(&["plot", arg(&dir), "--out", arg(&png)]);
     let bytes = std::fs::read(&png).unwrap();
     assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 10_000);

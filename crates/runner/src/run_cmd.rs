@@ -545,7 +545,16 @@ pub fn inspect(path: &Path, csv: Option<&Path>) -> Result<(), CliError> {
     }
     let text = eval::inspect(path).map_err(|e| CliError::BadInput(e.to_string()))?;
     if path.is_dir() {
-        eval::write_summary(path).map_err(|e| CliError::BadInput(e.to_string()))?;
+        // Reading results must work where they cannot be written (an
+        // archive, a read-only share): then summary.md is left as it is.
+        match eval::write_summary(path) {
+            Ok(_) => {}
+            Err(eval::SummaryError::Io { path, source }) => eprintln!(
+                "batchrl: warning: {}: {source}; not updated",
+                path.display()
+            ),
+            Err(e) => return Err(CliError::BadInput(e.to_string())),
+        }
     }
     if let Some(out) = csv {
         let results = eval::load_results(path).map_err(|e| CliError::BadInput(e.to_string()))?;
@@ -578,6 +587,16 @@ pub fn plot(dir: &Path, out: Option<&Path>, normalized: bool) -> Result<(), CliE
                  the random policy's)"
             );
         }
+    }
+    if let Some(parent) = out.and_then(Path::parent)
+        && !parent.as_os_str().is_empty()
+        && !parent.is_dir()
+    {
+        return Err(CliError::BadInput(format!(
+            "--out {}: {} is not a directory",
+            out.unwrap_or(parent).display(),
+            parent.display()
+        )));
     }
     let written = match out {
         Some(out) => vec![out.to_path_buf()],
