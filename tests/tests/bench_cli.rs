@@ -69,3 +69,25 @@ fn bench_agent_prints_iterations_and_the_share_of_the_peak() {
     let o = batchrl(&["bench", "agent", "--agents", "NoSuchAgent"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn bench_flags_out_of_range_are_refused_before_any_output() {
+    for args in [
+        &["bench", "nn", "--state-dim", "100000000"][..],
+        &["bench", "nn", "--action-dim", "0"],
+        &["bench", "plan", "--cells", "0"],
+        &["bench", "plan", "--cells", "100000000000"],
+        &["bench", "env", "--steps", "0"],
+        &["bench", "env", "--repeats", "0"],
+        &["bench", "env", "--envs", "Nope-v1"],
+    ] {
+        let o = batchrl(args);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(o.stdout.is_empty(), "{args:?}: printed before refusing");
+        assert!(
+            err.starts_with("batchrl: ") && err.lines().count() == 1,
+            "{err}"
+        );
+    }
+}

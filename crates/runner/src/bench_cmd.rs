@@ -38,7 +38,7 @@ pub enum BenchCommand {
     /// random and imitation batches over many seeds and agents): reading
     /// the spec, expanding it, every cell's status, the listing and plan.json.
     Plan {
-        /// Cells of the generated spec.
+        /// Cells of the generated spec (250 to 1 000 000).
         #[arg(long, default_value_t = 100_000)]
         cells: usize,
     },
@@ -50,14 +50,23 @@ pub enum BenchCommand {
         /// products in between).
         #[arg(long, default_value_t = 1.5)]
         seconds: f64,
-        /// State dimension of the networks (11 is Hopper, 17 HalfCheetah).
+        /// State dimension of the networks (11 is Hopper, 17 HalfCheetah; at most 4096).
         #[arg(long, default_value_t = 11)]
         state_dim: usize,
-        /// Action dimension of the networks (3 is Hopper, 6 HalfCheetah).
+        /// Action dimension of the networks (3 is Hopper, 6 HalfCheetah; at most 4096).
         #[arg(long, default_value_t = 3)]
         action_dim: usize,
     },
 }
+
+/// The largest state or action dimension `bench nn` takes.
+const MAX_BENCH_DIM: usize = 4096;
+/// The generated spec of `bench plan` has at least 50 seeds of three cells
+/// and one agent's two runs per seed.
+const MIN_PLAN_CELLS: usize = 250;
+const MAX_PLAN_CELLS: usize = 1_000_000;
+/// The most steps `bench env` times per task.
+const MAX_ENV_STEPS: usize = 100_000_000;
 
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
     match cmd {
@@ -81,17 +90,28 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             print!("{report}");
             Ok(())
         }
-        BenchCommand::Plan { cells } => bench_plan(cells),
+        BenchCommand::Plan { cells } => {
+            if !(MIN_PLAN_CELLS..=MAX_PLAN_CELLS).contains(&cells) {
+                return Err(CliError::BadInput(format!(
+                    "bench plan: --cells must lie in [{MIN_PLAN_CELLS}, {MAX_PLAN_CELLS}]"
+                )));
+            }
+            bench_plan(cells)
+        }
         BenchCommand::Nn {
             seconds,
             state_dim,
             action_dim,
         } => {
-            if !(seconds > 0.0 && seconds.is_finite()) || state_dim == 0 || action_dim == 0 {
-                return Err(CliError::BadInput(
-                    "bench nn: --seconds must be positive, --state-dim and --action-dim at least 1"
-                        .into(),
-                ));
+            let dim = 1..=MAX_BENCH_DIM;
+            if !(seconds > 0.0 && seconds.is_finite())
+                || !dim.contains(&state_dim)
+                || !dim.contains(&action_dim)
+            {
+                return Err(CliError::BadInput(format!(
+                    "bench nn: --seconds must be positive, --state-dim and --action-dim \
+                     in [1, {MAX_BENCH_DIM}]"
+                )));
             }
             let options = nn::bench::BenchOptions {
                 time_per_case: std::time::Duration::from_secs_f64(seconds),
@@ -107,17 +127,26 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             envs,
             repeats,
         } => {
+            if !(1..=MAX_ENV_STEPS).contains(&steps) || !(1..=100).contains(&repeats) {
+                return Err(CliError::BadInput(format!(
+                    "bench env: --steps must lie in [1, {MAX_ENV_STEPS}], --repeats in [1, 100]"
+                )));
+            }
             let names: Vec<String> = if envs.is_empty() {
                 TASK_NAMES.iter().map(|s| s.to_string()).collect()
             } else {
                 envs
             };
+            // Every name checked before the table starts.
+            for name in &names {
+                mjenv::make(name)?;
+            }
             println!(
                 "{:<22}{:>9}{:>10}{:>16}{:>22}{:>11}",
                 "env", "steps", "episodes", "env steps/s", "raw mj_step/s ÷ skip", "overhead"
             );
             for name in &names {
-                let b = mjenv::bench::run(name, steps, 0, repeats.max(1))?;
+                let b = mjenv::bench::run(name, steps, 0, repeats)?;
                 let raw = b
                     .raw_steps_per_s
                     .map_or("-".to_string(), |r| format!("{r:.0}"));
