@@ -106,3 +106,61 @@ fn sigterm_and_sighup_stop_a_sweep_cleanly_and_a_rerun_resumes_it() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A behavioural training has no checkpoint, but it must stop within
+/// seconds too (Slurm gives 60 s before it kills): it is abandoned, leaving
+/// nothing in the cache, and restarts on the next run.
+#[test]
+fn sigterm_stops_a_behavioural_training_within_seconds() {
+    let dir = temp_dir("signals-behavioral");
+    let spec = dir.join("long.toml");
+    std::fs::write(
+        &spec,
+        "name = \"long\"\nenvs = [\"Pendulum-v0\"]\nbatches = [\"final\"]\nseeds = [0]\n\
+         iterations = 100\n[[agents]]\nname = \"BC\"\n\
+         [batch.behavioral]\nsteps = 1_000_000\n",
+    )
+    .unwrap();
+    let cache = dir.join("cache");
+    let err_file = dir.join("stderr");
+    let mut child = Command::new(batchrl_path())
+        .args([
+            "run",
+            arg(&spec),
+            "--out",
+            arg(&dir.join("out")),
+            "--cache",
+            arg(&cache),
+        ])
+        .stdout(Stdio::null())
+        .stderr(File::create(&err_file).unwrap())
+        .spawn()
+        .unwrap();
+    // Training: the recorder's spill file exists.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while files_with_ext(&cache, "tmp").is_empty() {
+        assert!(child.try_wait().unwrap().is_none(), "ended early");
+        assert!(Instant::now() < deadline, "no training after 60 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    send_signal(child.id(), "TERM");
+    let sent = Instant::now();
+    let status = wait_for(&mut child, Duration::from_secs(60), &err_file);
+    let took = sent.elapsed();
+    let err = std::fs::read_to_string(&err_file).unwrap();
+    assert_eq!(status.code(), Some(1), "{status}\n{err}");
+    assert!(took < Duration::from_secs(10), "{took:?}\n{err}");
+    assert!(
+        err.contains("run the same command again to resume"),
+        "{err}"
+    );
+    for ext in ["tmp", "bin", "policy", "lock"] {
+        assert_eq!(
+            files_with_ext(&dir, ext),
+            Vec::<PathBuf>::new(),
+            "{ext}: {err}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -344,6 +344,9 @@ impl Cache {
             transitions,
         );
         while (rec.buffer.len() as u64) < transitions {
+            if progress.stopped() {
+                return Err(GenError::Stopped);
+            }
             if random_prob > 0.0 && rng.random_range(0.0..1.0) < random_prob {
                 uniform_action(rec.env(), &mut rng, &mut action);
                 randoms += 1;
@@ -470,6 +473,9 @@ pub fn train_behavioral(
         cfg.steps,
     );
     for step in 0..cfg.steps {
+        if progress.stopped() {
+            return Err(GenError::Stopped);
+        }
         if step < start {
             uniform_action(rec.env(), &mut rng, &mut action);
         } else {
@@ -538,6 +544,9 @@ fn collect_random(
         transitions,
     );
     while (rec.buffer.len() as u64) < transitions {
+        if progress.stopped() {
+            return Err(GenError::Stopped);
+        }
         uniform_action(rec.env(), &mut rng, &mut action);
         let before = rec.buffer.len();
         rec.step(&action)?;

@@ -67,4 +67,7 @@ pub enum GenError {
     /// A policy checkpoint could not be written or read.
     #[error(transparent)]
     Checkpoint(#[from] nn::CheckpointError),
+    /// [`Progress::stopped`] asked the work to stop before it was finished.
+    #[error("stopped before it was finished")]
+    Stopped,
 }

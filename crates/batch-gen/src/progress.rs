@@ -10,6 +10,12 @@ pub trait Progress: Sync {
     fn finish(&self, message: &str);
     /// A message outside any phase, e.g. that a damaged cached file was set aside.
     fn note(&self, message: &str);
+    /// Whether the work must stop now (an interrupted sweep): the long loops
+    /// ask at every step and return [`GenError::Stopped`](crate::GenError::Stopped),
+    /// leaving nothing behind (a behavioural training or a batch restarts).
+    fn stopped(&self) -> bool {
+        false
+    }
 }
 
 /// Reports nothing.

@@ -104,10 +104,11 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             action_dim,
         } => {
             let dim = 1..=MAX_BENCH_DIM;
-            if !(seconds > 0.0 && seconds.is_finite())
-                || !dim.contains(&state_dim)
-                || !dim.contains(&action_dim)
-            {
+            let ok = seconds > 0.0
+                && seconds.is_finite()
+                && dim.contains(&state_dim)
+                && dim.contains(&action_dim);
+            if !ok {
                 return Err(CliError::BadInput(format!(
                     "bench nn: --seconds must be positive, --state-dim and --action-dim \
                      in [1, {MAX_BENCH_DIM}]"

@@ -3,6 +3,7 @@
 
 use std::io::IsTerminal;
 use std::sync::Mutex;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -119,6 +120,7 @@ impl Task {
 pub struct GenProgress<'a> {
     bars: &'a Bars,
     current: Mutex<Option<Task>>,
+    stop: Option<&'a crate::lease::Lease>,
 }
 
 impl<'a> GenProgress<'a> {
@@ -127,6 +129,18 @@ impl<'a> GenProgress<'a> {
         GenProgress {
             bars,
             current: Mutex::new(None),
+            stop: None,
+        }
+    }
+
+    /// Bars under `bars`, for work that stops when the sweep holding
+    /// `lease` stops (not when the lease is lost: the batch files are
+    /// written atomically under content-addressed names, so a former
+    /// holder writes the same bytes and may as well finish).
+    pub fn stopping_with(bars: &'a Bars, lease: &'a crate::lease::Lease) -> Self {
+        GenProgress {
+            stop: Some(lease),
+            ..GenProgress::new(bars)
         }
     }
 }
@@ -150,5 +164,10 @@ impl batch_gen::Progress for GenProgress<'_> {
 
     fn note(&self, message: &str) {
         self.bars.note(message);
+    }
+
+    fn stopped(&self) -> bool {
+        self.stop
+            .is_some_and(|l| l.stop_flag().load(Ordering::Relaxed) && !l.lost())
     }
 }

@@ -285,21 +285,22 @@ fn run_cell(
     match &cell.work {
         // Batches are written atomically under content-addressed names: a
         // process that lost the lease writes the same bytes, so it goes on.
+        // An interrupted sweep stops them within a step; they restart.
         Work::Behavioral(b) => {
-            let progress = GenProgress::new(bars);
-            layout
-                .cache
-                .behavioral(b, &progress)
-                .map_err(|e| e.to_string())?;
-            Ok(End::Finished)
+            let progress = GenProgress::stopping_with(bars, lease);
+            match layout.cache.behavioral(b, &progress) {
+                Ok(_) => Ok(End::Finished),
+                Err(batch_gen::GenError::Stopped) => Ok(End::Stopped),
+                Err(e) => Err(e.to_string()),
+            }
         }
         Work::Batch(b) => {
-            let progress = GenProgress::new(bars);
-            layout
-                .cache
-                .generate(b, &progress)
-                .map_err(|e| e.to_string())?;
-            Ok(End::Finished)
+            let progress = GenProgress::stopping_with(bars, lease);
+            match layout.cache.generate(b, &progress) {
+                Ok(_) => Ok(End::Finished),
+                Err(batch_gen::GenError::Stopped) => Ok(End::Stopped),
+                Err(e) => Err(e.to_string()),
+            }
         }
         Work::Import(d) => {
             layout
