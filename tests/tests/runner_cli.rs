@@ -589,3 +589,55 @@ fn a_spec_on_gymnasium_v5_tasks_runs_end_to_end() {
     assert!(out.join("summary.md").is_file());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The Slurm script's paths reach batchrl as one argument each, whatever
+/// they hold; a results dir that `#SBATCH --output` cannot take is refused.
+#[test]
+fn the_slurm_script_quotes_its_paths() {
+    let dir = temp_dir("slurm-quoting");
+    let odd = dir.join("a dir with 'quotes' and $HOME");
+    std::fs::create_dir_all(&odd).unwrap();
+    let spec = odd.join("my spec.toml");
+    std::fs::copy(spec_path("smoke.toml"), &spec).unwrap();
+    let cache = odd.join("the cache");
+    let out = dir.join("out");
+    let o = batchrl(&[
+        "plan",
+        arg(&spec),
+        "--slurm",
+        "--out",
+        arg(&out),
+        "--cache",
+        arg(&cache),
+    ]);
+    assert_ok(&o, "plan --slurm");
+    let script = text(&o.stdout);
+    let exec = script
+        .lines()
+        .find(|l| l.starts_with("exec "))
+        .expect("an exec line");
+    let exe = batchrl_path();
+    let line = exec.replacen(&format!("exec {} ", exe.display()), "printf '[%s]\\n' ", 1);
+    let o = Command::new("bash")
+        .args(["-c", &line])
+        .env("SLURM_ARRAY_TASK_ID", "0")
+        .output()
+        .unwrap();
+    let words = text(&o.stdout);
+    for path in [&spec, &cache] {
+        assert!(
+            words.contains(&format!("[{}]\n", path.display())),
+            "{path:?} as one word in:\n{words}\nfrom: {exec}"
+        );
+    }
+    let o = batchrl(&[
+        "plan",
+        arg(&spec),
+        "--slurm",
+        "--out",
+        arg(&odd.join("results")),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    assert!(text(&o.stderr).contains("#SBATCH --output"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -446,9 +446,21 @@ fn slurm_script(
     let exe = std::env::current_exe()
         .map_err(|e| CliError::Failed(format!("the batchrl binary's path: {e}")))?;
     let out = absolute(&layout.out);
+    // `#SBATCH --output` is read by Slurm, not a shell: no quoting there,
+    // and `%` starts a filename pattern.
+    let plain = |c: char| c.is_ascii_alphanumeric() || "/._-+=,:@".contains(c);
+    if !out.to_str().is_some_and(|o| o.chars().all(plain)) {
+        return Err(CliError::BadInput(format!(
+            "--out {}: the Slurm script's #SBATCH --output needs a results dir whose path \
+             holds only letters, digits and / . _ - + = , : @ (no spaces, quotes or %)",
+            out.display()
+        )));
+    }
     // Slurm opens the tasks' log files before they start: the directory must exist.
     std::fs::create_dir_all(out.join("slurm"))
         .map_err(|e| CliError::BadInput(format!("{}: {e}", out.join("slurm").display())))?;
+    let spec_file = absolute(&target.spec);
+    let cache = absolute(layout.cache.dir());
     Ok(format!(
         "#!/bin/bash\n\
          # batchrl: {name} at scale {scale}, spread over {shards} array tasks sharing one results dir.\n\
@@ -475,11 +487,28 @@ fn slurm_script(
         scale = spec.scale,
         last = shards - 1,
         out = out.display(),
-        exe = exe.display(),
-        spec_file = absolute(&target.spec).display(),
-        cache = absolute(layout.cache.dir()).display(),
+        exe = shell_quoted(&exe, "the batchrl binary's path")?,
+        spec_file = shell_quoted(&spec_file, "the spec's path")?,
+        cache = shell_quoted(&cache, "--cache")?,
         timeout = target.lock.seconds,
     ))
+}
+
+/// `path` as one bash word: as it is if it holds only characters no shell
+/// reads specially, else in single quotes (`'` as `'\''`).
+fn shell_quoted(path: &Path, what: &str) -> Result<String, CliError> {
+    let text = path.to_str().ok_or_else(|| {
+        CliError::BadInput(format!(
+            "{what} {}: not UTF-8, which a Slurm script cannot hold",
+            path.display()
+        ))
+    })?;
+    let plain = |c: char| c.is_ascii_alphanumeric() || "/._-+=,:@%".contains(c);
+    Ok(if !text.is_empty() && text.chars().all(plain) {
+        text.to_string()
+    } else {
+        format!("'{}'", text.replace('\'', r"'\''"))
+    })
 }
 
 /// `batchrl batch SPEC.toml`: the batches only.
