@@ -183,6 +183,12 @@ fn plot_writes_png_and_svg_figures() {
         assert_eq!(p, dir.join("figures").join(format!("synth.{ext}")));
         assert!(std::fs::metadata(p).unwrap().len() > 1000);
     }
+    // Drawn under temporary names renamed into place: none is left.
+    let names: Vec<String> = std::fs::read_dir(dir.join("figures"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 2, "{names:?}");
 
     let jpg = dir.join("out").join("f.jpg");
     bad(&["plot", arg(&dir), "--out", arg(&jpg)], "jpg");

@@ -336,7 +336,13 @@ pub fn summary_markdown(dir: &Path) -> Result<String, SummaryError> {
 pub fn write_summary(dir: &Path) -> Result<String, SummaryError> {
     let md = summary_markdown(dir)?;
     let path = dir.join("summary.md");
-    std::fs::write(&path, &md).map_err(|source| SummaryError::Io { path, source })?;
+    // Under a temporary name, renamed into place: never half a summary.
+    let tmp = dir.join(format!(".summary.md.{}.tmp", std::process::id()));
+    let written = std::fs::write(&tmp, &md).and_then(|()| std::fs::rename(&tmp, &path));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map_err(|source| SummaryError::Io { path, source })?;
     Ok(md)
 }
 

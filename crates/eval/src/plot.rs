@@ -359,18 +359,34 @@ pub fn render(results: &Results, out: &Path) -> Result<FigureLayout, PlotError> 
     register_font();
     let layout = figure_layout(results);
     let size = (layout.width, layout.height);
-    let drawn = if ext.as_deref() == Some("png") {
-        let root = BitMapBackend::new(out, size).into_drawing_area();
+    // Drawn under a temporary name (keeping the extension, which picks the
+    // encoder) and renamed into place: a reader, or a kill, never meets a
+    // half-written figure.
+    let name = out.file_name().unwrap_or_default().to_string_lossy();
+    let ext = ext.unwrap_or_default();
+    let tmp = out.with_file_name(format!(".{name}.{}.tmp.{ext}", std::process::id()));
+    let drawn = if ext == "png" {
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         draw_figure(&root, results, &layout).and_then(|()| Ok(root.present()?))
     } else {
-        let root = SVGBackend::new(out, size).into_drawing_area();
+        let root = SVGBackend::new(&tmp, size).into_drawing_area();
         draw_figure(&root, results, &layout).and_then(|()| Ok(root.present()?))
     };
-    drawn.map_err(|e| PlotError::Draw {
-        path: out.to_owned(),
-        message: e.to_string(),
-    })?;
-    Ok(layout)
+    let placed = drawn
+        .map_err(|e| PlotError::Draw {
+            path: out.to_owned(),
+            message: e.to_string(),
+        })
+        .and_then(|()| {
+            std::fs::rename(&tmp, out).map_err(|source| PlotError::Io {
+                path: out.to_owned(),
+                source,
+            })
+        });
+    if placed.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    placed.map(|()| layout)
 }
 
 fn register_font() {
