@@ -227,3 +227,65 @@ fn a_cached_batch_swapped_for_another_is_set_aside_and_generated_again() {
     assert_eq!(a0.meta.unwrap().batch_hash, b0.meta.unwrap().batch_hash);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Flips a byte in the middle of the first chunk's records of an MCAP file.
+fn damage_first_chunk(log: &Path) {
+    let mut bytes = std::fs::read(log).unwrap();
+    let mut at = 8; // the magic
+    loop {
+        let opcode = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if opcode == 0x06 {
+            let middle = at + 9 + len - len / 4;
+            bytes[middle] ^= 0xff;
+            break;
+        }
+        at += 9 + len;
+    }
+    std::fs::write(log, bytes).unwrap();
+}
+
+#[test]
+fn a_lost_log_is_run_again_and_a_damaged_one_is_named() {
+    let dir = temp_dir("lost-logs");
+    let (spec, out, cache) = (dir.join("stale.toml"), dir.join("out"), dir.join("cache"));
+    std::fs::write(&spec, SPEC).unwrap();
+    assert_ok(&run(&spec, &out, &cache));
+    let log = |seed: u64| out.join(format!("runs/Pendulum-v0/random/BC/seed{seed}.mcap"));
+    let payloads = |path: &Path| {
+        let r = RunLogReader::open(path).unwrap();
+        format!(
+            "{:?}{:?}{:?}",
+            r.eval_return, r.value_estimate, r.train_loss
+        )
+    };
+    let before = payloads(&log(0));
+
+    // A deleted log: the cell is run again, to the same numbers.
+    std::fs::remove_file(log(0)).unwrap();
+    let err = assert_ok(&run(&spec, &out, &cache));
+    assert!(
+        err.contains("BC/seed0: its log") && err.contains("is gone; running it again"),
+        "{err}"
+    );
+    assert_eq!(payloads(&log(0)), before);
+
+    // A finished log whose bytes changed: named by inspect, as damaged,
+    // not counted as a seed's result.
+    damage_first_chunk(&log(1));
+    let o = batchrl(&["inspect", arg(&log(1))]);
+    assert!(
+        text(&o.stdout).contains("status: damaged"),
+        "{}",
+        text(&o.stdout)
+    );
+    let o = batchrl(&["inspect", arg(&out)]);
+    let table = text(&o.stdout);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        table.contains("Unreadable logs") && table.contains("seed1.mcap: damaged"),
+        "{table}"
+    );
+    assert!(table.contains("| BC | 1/2 |"), "{table}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

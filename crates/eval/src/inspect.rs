@@ -111,6 +111,13 @@ pub fn describe_record(r: &RunRecord) -> String {
     let _ = writeln!(s, "file: {}", r.path.display());
     if r.finished {
         let _ = writeln!(s, "status: finished");
+    } else if r.damaged {
+        let _ = writeln!(
+            s,
+            "status: damaged (the run finished, but part of its log does not read back: {}; \
+             messages recovered up to there)",
+            r.stopped_at.as_deref().unwrap_or_default()
+        );
     } else {
         let _ = writeln!(
             s,

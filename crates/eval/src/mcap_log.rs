@@ -637,6 +637,9 @@ pub struct RunRecord {
     pub finished: bool,
     /// Why reading stopped before the end, for an unfinished file.
     pub stopped_at: Option<String>,
+    /// True when the file ends with its footer but part of it does not read
+    /// back (a chunk's CRC fails: bytes changed after the run finished).
+    pub damaged: bool,
     /// Channels in id order.
     pub channels: Vec<ChannelInfo>,
     /// `/eval/return` messages in file order.
@@ -768,6 +771,17 @@ impl ReadState {
     }
 }
 
+/// Whether `bytes` end as a closed MCAP file does: a footer record (opcode
+/// 0x02, 20 bytes of content), then the magic.
+fn ends_with_footer(bytes: &[u8]) -> bool {
+    const FOOTER: usize = 1 + 8 + 20;
+    let n = bytes.len();
+    n >= mcap::MAGIC.len() * 2 + FOOTER
+        && bytes.ends_with(mcap::MAGIC)
+        && bytes[n - 8 - FOOTER] == 0x02
+        && bytes[n - 8 - FOOTER + 1..n - 8 - FOOTER + 9] == 20u64.to_le_bytes()
+}
+
 impl RunLogReader {
     /// Reads every message of every channel, the `run` metadata and whether
     /// the file is finished. A file without a footer (killed, or cut short
@@ -844,6 +858,7 @@ impl RunLogReader {
         }
         let mut record = state.record;
         record.finished = saw_footer && record.stopped_at.is_none();
+        record.damaged = record.stopped_at.is_some() && ends_with_footer(bytes);
         record.channels = state.channels.into_values().collect();
         Ok(record)
     }

@@ -306,6 +306,18 @@ pub fn load_results(dir: &Path) -> Result<Results, SummaryError> {
                 unreadable: Vec::new(),
             });
         match RunLogReader::open(&f.path) {
+            // A finished log that no longer reads back whole: its numbers
+            // cannot be trusted, and it is named rather than counted.
+            Ok(record) if record.damaged => agent.unreadable.push((
+                f.seed,
+                f.path.clone(),
+                format!(
+                    "{}: damaged after the run finished ({}); delete it, and `run` \
+                     runs it again",
+                    f.path.display(),
+                    record.stopped_at.as_deref().unwrap_or_default()
+                ),
+            )),
             Ok(record) => agent.runs.push(SeedRun {
                 seed: f.seed,
                 record,

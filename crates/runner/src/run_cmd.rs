@@ -275,6 +275,7 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
         }
     }
     refuse_stale(&cells, &layout, shard)?;
+    rerun_lost_logs(&cells, &layout, shard)?;
     set_aside_bad_batches(&cells, shard)?;
     write_plan(&spec, &layout, &cells, timeout)?;
     let todo = cells.iter().filter(|c| !cells::is_done(c)).count();
@@ -325,6 +326,28 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
         finish(&layout)?;
     } else {
         eprintln!("batchrl: this shard is done; the figures and summary follow when every cell is");
+    }
+    Ok(())
+}
+
+/// A finished run whose log is gone (deleted, lost with a disk) is run
+/// again: its done marker is removed, and the user told.
+fn rerun_lost_logs(cells: &[Cell], layout: &Layout, shard: Option<Shard>) -> Result<(), CliError> {
+    for (i, c) in cells.iter().enumerate() {
+        let Work::Run(run) = &c.work else { continue };
+        if !cells::is_done(c) || shard.is_some_and(|s| i % s.count != s.index) {
+            continue;
+        }
+        let log = layout.log(&run.env, &run.batch_kind, &run.label, run.seed);
+        if !log.exists() {
+            std::fs::remove_file(&c.done_marker)
+                .map_err(|e| CliError::Failed(format!("{}: {e}", c.done_marker.display())))?;
+            eprintln!(
+                "batchrl: {}: its log {} is gone; running it again",
+                c.id,
+                log.display()
+            );
+        }
     }
     Ok(())
 }
