@@ -243,6 +243,9 @@ fn empty_unparsable_foreign_and_dead_node_locks_are_taken_over_once_stale() {
         ] {
             assert!(err.contains(&line), "{line:?} in:\n{err}");
         }
+        // Said once in the 5 s it waited: every 30 s, not at every poll.
+        let said = err.matches(&format!("batchrl: waiting for {id} (")).count();
+        assert_eq!(said, 1, "{err}");
         let log = out.join(format!("runs/Pendulum-v0/random/BC/seed{seed}.mcap"));
         assert_eq!(finished_log(&log).eval_return.len(), 3);
         assert!(!run_lock(&out, seed as u64).exists());

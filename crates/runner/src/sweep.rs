@@ -189,7 +189,9 @@ pub fn run(
                         (0..cells.len()).map(|i| frontier.is_blocked(i)).collect();
                     say_waiting(cells, &frontier.waiting(), &blocked, lock_timeout);
                 }
-            } else {
+            } else if running > 0 {
+                // Only work of its own ends a wait: a held cell that the
+                // poll makes ready again, to be refused, does not.
                 last_waiting = None;
             }
             if let Ok((i, result)) = rx.recv_timeout(Duration::from_millis(200)) {
