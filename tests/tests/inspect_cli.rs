@@ -154,6 +154,21 @@ fn inspect_reads_a_results_dir_it_cannot_write() {
 }
 
 #[test]
+fn inspect_csv_never_overwrites_the_results_own_files() {
+    let (dir, what) = synthetic("csv-own-files");
+    let log = mcap(&dir, &what.envs[0], &what.batches[0], &what.agents[0], 0);
+    let before = std::fs::read(&log).unwrap();
+    for target in [log.clone(), dir.join("summary.md")] {
+        bad(
+            &["inspect", arg(&dir), "--csv", arg(&target)],
+            "one of the results' own files",
+        );
+    }
+    assert_eq!(std::fs::read(&log).unwrap(), before);
+    let _ = std::fs::remove_dir_all(dir.parent().unwrap().parent().unwrap());
+}
+
+#[test]
 fn plot_writes_png_and_svg_figures() {
     let (dir, _) = synthetic("plot");
 

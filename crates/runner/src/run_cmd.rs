@@ -595,6 +595,9 @@ pub fn inspect(path: &Path, csv: Option<&Path>) -> Result<(), CliError> {
             path.display()
         )));
     }
+    if let Some(out) = csv {
+        refuse_results_file(path, out)?;
+    }
     let text = eval::inspect(path).map_err(|e| CliError::BadInput(e.to_string()))?;
     if path.is_dir() {
         // Reading results must work where they cannot be written (an
@@ -621,6 +624,30 @@ pub fn inspect(path: &Path, csv: Option<&Path>) -> Result<(), CliError> {
         eprintln!("batchrl: {rows} rows written to {}", out.display());
     }
     print!("{text}");
+    Ok(())
+}
+
+/// Refuses an output file that is one of the results dir's own: its logs,
+/// checkpoints, cell markers, plan or summary.
+fn refuse_results_file(dir: &Path, out: &Path) -> Result<(), CliError> {
+    let (Ok(dir), Some(name)) = (std::fs::canonicalize(dir), out.file_name()) else {
+        return Ok(());
+    };
+    let parent = match out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(p) => std::fs::canonicalize(p),
+        None => std::env::current_dir(),
+    };
+    let Ok(parent) = parent else { return Ok(()) };
+    let inside = ["runs", "checkpoints", "cells", "figures"]
+        .iter()
+        .any(|d| parent.starts_with(dir.join(d)));
+    let own = parent == dir && (name == "plan.json" || name == "summary.md");
+    if inside || own {
+        return Err(CliError::BadInput(format!(
+            "--csv {}: that is one of the results' own files; write the table elsewhere",
+            out.display()
+        )));
+    }
     Ok(())
 }
 
