@@ -197,6 +197,33 @@ fn bad_datasets_are_refused_naming_the_file_and_key() {
     );
     let named = format!("{}: 1: missing", bad.join("data").join("1").display());
     assert_refused(&import(&bad), "arrow-no-episode", &[&named]);
+    // A spec that trains on a dataset whose contents are bad is refused
+    // the same way, before anything is written.
+    let spec = dir.join("nan-spec.toml");
+    std::fs::write(
+        &spec,
+        format!(
+            "name = \"nan\"\nbatches = [{{ dataset = \"{}\", env = \"Hopper-v1\" }}]\n\
+             seeds = [0]\niterations = 10\n[[agents]]\nname = \"BC\"\n",
+            arg(&dir.join("nan"))
+        ),
+    )
+    .unwrap();
+    let out = dir.join("nan-out");
+    let o = batchrl(&[
+        "run",
+        arg(&spec),
+        "--out",
+        arg(&out),
+        "--cache",
+        arg(&cache),
+    ]);
+    assert_refused(
+        &o,
+        "a spec on the NaN dataset",
+        &["episode_1/rewards", "NaN at row 2"],
+    );
+    assert!(!out.join("plan.json").exists(), "nothing started");
     e2e::assert_no_batches(&cache);
     std::fs::remove_dir_all(&dir).unwrap();
 }
