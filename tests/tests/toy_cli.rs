@@ -62,3 +62,51 @@ fn toy_reads_its_spec_and_scale() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("scale 'huge'"));
 }
+
+/// Impossible or oversized toy settings: exit 2, one line naming the file,
+/// line, column and key, before any work.
+#[test]
+fn bad_toy_specs_name_the_file_line_and_key() {
+    let dir = e2e::temp_dir("toy-bad");
+    let good = std::fs::read_to_string(e2e::spec_path("../../experiments/toy.toml")).unwrap();
+    for (case, from, to, expect) in [
+        (
+            "huge",
+            "states = 20",
+            "states = 100_000_000",
+            ":10:10: states: ",
+        ),
+        (
+            "no-actions",
+            "actions = 4",
+            "actions = 0",
+            ":11:11: actions: must be at least 1",
+        ),
+        (
+            "gamma",
+            "gamma = 0.99",
+            "gamma = 1.0",
+            ":7:9: gamma: must lie in [0, 1)",
+        ),
+        (
+            "scale",
+            "mdps = 10\n",
+            "mdps = 0\n",
+            ":17:8: scales.smoke.mdps: must lie in",
+        ),
+    ] {
+        let file = dir.join(format!("{case}.toml"));
+        assert!(good.contains(from), "{from}");
+        std::fs::write(&file, good.replacen(from, to, 1)).unwrap();
+        let o = e2e::batchrl(&["toy", "--spec", e2e::arg(&file), "--scale", "smoke"]);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{case}: {err}");
+        assert!(o.stdout.is_empty(), "{case}: no report");
+        assert!(
+            err.contains(&format!("{}{expect}", file.display())),
+            "{case}: {err}"
+        );
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

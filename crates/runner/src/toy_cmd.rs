@@ -3,8 +3,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use agents::tabular::{RandomMdpConfig, ToyConfig, ToyReport};
+use agents::tabular::{ToyConfig, ToyReport};
 use serde::Deserialize;
+use toml::Spanned;
 
 use crate::error::CliError;
 
@@ -16,51 +17,74 @@ struct ToyFile {
     _name: String,
     #[serde(default, rename = "description")]
     _description: String,
-    gamma: Option<f64>,
-    seed: Option<u64>,
-    mdps: Option<usize>,
-    states: Option<usize>,
-    actions: Option<usize>,
+    gamma: Option<Spanned<f64>>,
+    seed: Option<Spanned<u64>>,
+    mdps: Option<Spanned<usize>>,
+    states: Option<Spanned<usize>>,
+    actions: Option<Spanned<usize>>,
     #[serde(default)]
     scales: BTreeMap<String, ToySettings>,
 }
 
-/// What a toy spec sets (every field optional: ToyConfig's defaults).
+/// What a toy spec sets (every field optional: ToyConfig's defaults), each
+/// with where it is written.
 #[derive(Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ToySettings {
-    gamma: Option<f64>,
-    seed: Option<u64>,
+    gamma: Option<Spanned<f64>>,
+    seed: Option<Spanned<u64>>,
     /// Random MDPs of the Theorem 4 check.
-    mdps: Option<usize>,
+    mdps: Option<Spanned<usize>>,
     /// States of each random MDP.
-    states: Option<usize>,
+    states: Option<Spanned<usize>>,
     /// Actions of each random MDP.
-    actions: Option<usize>,
+    actions: Option<Spanned<usize>>,
 }
 
-impl ToySettings {
-    fn apply(&self, c: &mut ToyConfig) {
-        c.gamma = self.gamma.unwrap_or(c.gamma);
-        c.seed = self.seed.unwrap_or(c.seed);
-        c.n_mdps = self.mdps.unwrap_or(c.n_mdps);
-        c.random_mdp = RandomMdpConfig {
-            n_states: self.states.unwrap_or(c.random_mdp.n_states),
-            n_actions: self.actions.unwrap_or(c.random_mdp.n_actions),
-            ..c.random_mdp.clone()
-        };
+/// The most random MDPs, and states × actions of each: the Theorem 4 check
+/// holds a few tables of that size per MDP, and runs the MDPs in turn.
+const MAX_MDPS: usize = 1_000_000;
+const MAX_STATE_ACTIONS: usize = 10_000_000;
+
+/// The settings in force, each with the key and span that set it last.
+#[derive(Default)]
+struct Resolved {
+    gamma: Option<(String, Spanned<f64>)>,
+    seed: Option<(String, Spanned<u64>)>,
+    mdps: Option<(String, Spanned<usize>)>,
+    states: Option<(String, Spanned<usize>)>,
+    actions: Option<(String, Spanned<usize>)>,
+}
+
+impl Resolved {
+    /// `settings` over what is resolved, their keys under `prefix`.
+    fn apply(&mut self, settings: &ToySettings, prefix: &str) {
+        fn set<T: Clone>(
+            slot: &mut Option<(String, Spanned<T>)>,
+            v: &Option<Spanned<T>>,
+            key: String,
+        ) {
+            if let Some(v) = v {
+                *slot = Some((key, v.clone()));
+            }
+        }
+        let key = |k: &str| format!("{prefix}{k}");
+        set(&mut self.gamma, &settings.gamma, key("gamma"));
+        set(&mut self.seed, &settings.seed, key("seed"));
+        set(&mut self.mdps, &settings.mdps, key("mdps"));
+        set(&mut self.states, &settings.states, key("states"));
+        set(&mut self.actions, &settings.actions, key("actions"));
     }
 }
 
 fn load(path: &Path, scale: &str) -> Result<ToyConfig, CliError> {
     let text = crate::spec::read_text(path)?;
+    let at = |span: std::ops::Range<usize>| crate::spec::position(&text, span.start);
     let file: ToyFile = toml::from_str(&text).map_err(|e| {
-        let at = e
-            .span()
-            .map_or(String::new(), |s| crate::spec::position(&text, s.start));
+        let at = e.span().map_or(String::new(), at);
         CliError::BadInput(format!("{}{at}: {}", path.display(), e.message().trim()))
     })?;
-    let mut config = ToyConfig::default();
+    let mut resolved = Resolved::default();
     let base = ToySettings {
         gamma: file.gamma,
         seed: file.seed,
@@ -68,7 +92,7 @@ fn load(path: &Path, scale: &str) -> Result<ToyConfig, CliError> {
         states: file.states,
         actions: file.actions,
     };
-    base.apply(&mut config);
+    resolved.apply(&base, "");
     if scale != "paper" {
         let over = file.scales.get(scale).ok_or_else(|| {
             let known: Vec<&str> = std::iter::once("paper")
@@ -80,7 +104,52 @@ fn load(path: &Path, scale: &str) -> Result<ToyConfig, CliError> {
                 known.join(", ")
             ))
         })?;
-        over.apply(&mut config);
+        resolved.apply(over, &format!("scales.{scale}."));
+    }
+    let bad = |(key, span): (&String, std::ops::Range<usize>), why: String| {
+        CliError::BadInput(format!("{}{}: {key}: {why}", path.display(), at(span)))
+    };
+    let mut config = ToyConfig::default();
+    if let Some((key, v)) = &resolved.gamma {
+        if !(0.0..1.0).contains(v.get_ref()) {
+            return Err(bad((key, v.span()), "must lie in [0, 1)".into()));
+        }
+        config.gamma = *v.get_ref();
+    }
+    if let Some((_, v)) = &resolved.seed {
+        config.seed = *v.get_ref();
+    }
+    if let Some((key, v)) = &resolved.mdps {
+        if !(1..=MAX_MDPS).contains(v.get_ref()) {
+            return Err(bad((key, v.span()), format!("must lie in [1, {MAX_MDPS}]")));
+        }
+        config.n_mdps = *v.get_ref();
+    }
+    for (slot, count) in [
+        (&resolved.states, &mut config.random_mdp.n_states),
+        (&resolved.actions, &mut config.random_mdp.n_actions),
+    ] {
+        if let Some((key, v)) = slot {
+            if *v.get_ref() == 0 {
+                return Err(bad((key, v.span()), "must be at least 1".into()));
+            }
+            *count = *v.get_ref();
+        }
+    }
+    let m = &config.random_mdp;
+    if m.n_states.saturating_mul(m.n_actions) > MAX_STATE_ACTIONS {
+        let (key, v) = resolved
+            .states
+            .as_ref()
+            .or(resolved.actions.as_ref())
+            .expect("a size beyond the defaults was set");
+        return Err(bad(
+            (key, v.span()),
+            format!(
+                "{} states × {} actions is more than {MAX_STATE_ACTIONS} pairs per MDP",
+                m.n_states, m.n_actions
+            ),
+        ));
     }
     Ok(config)
 }
