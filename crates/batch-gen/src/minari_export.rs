@@ -416,6 +416,7 @@ pub fn export(
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(|e| bad(parent, "--minari", e.to_string()))?;
+    remove_stale_exports(parent, &name);
     let tmp = parent.join(format!(".{name}.export-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     let result = (|| {
@@ -444,6 +445,29 @@ pub fn export(
         steps: episodes.iter().map(Episode::steps).sum(),
         physics: header.dims.state > 0,
     })
+}
+
+/// Removes what killed exports to `parent/name` left: `.name.export-PID`
+/// directories whose process is gone (on this host: /proc tells).
+fn remove_stale_exports(parent: &Path, name: &str) {
+    let prefix = format!(".{name}.export-");
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let Some(pid) = file_name
+            .to_str()
+            .and_then(|n| n.strip_prefix(&prefix))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let alive = Path::new("/proc").join(pid.to_string()).exists();
+        if !alive && pid != std::process::id() {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
 }
 
 /// `data/metadata.json`, with the keys minari 0.5.4's `create_dataset`
@@ -768,6 +792,21 @@ mod tests {
         crate::format::write_batch(&path, header, &b, &mut std::io::empty()).unwrap();
         let file = BatchFile::open(&path).unwrap();
         (dir, file)
+    }
+
+    #[test]
+    fn a_killed_exports_leftovers_are_removed_and_no_other() {
+        let parent = std::env::temp_dir().join(format!("stale-exports-{}", std::process::id()));
+        // Above any pid_max: no such process.
+        let dead = parent.join(".ds.export-4194999");
+        let mine = parent.join(format!(".ds.export-{}", std::process::id()));
+        let other = parent.join(".other.export-4194999");
+        for d in [&dead, &mine, &other] {
+            std::fs::create_dir_all(d.join("data")).unwrap();
+        }
+        remove_stale_exports(&parent, "ds");
+        assert!(!dead.exists() && mine.exists() && other.exists());
+        std::fs::remove_dir_all(&parent).unwrap();
     }
 
     #[test]
