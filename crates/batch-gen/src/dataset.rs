@@ -220,6 +220,43 @@ impl Cache {
         })?;
         write_dataset(source, cell, &path)
     }
+
+    /// Reads every episode of `source` as [`Cache::import`] would, writing
+    /// nothing (so that any process may, lock or none): the contents' first
+    /// defect, or `Ok` when the dataset imports (or is in the cache).
+    ///
+    /// # Errors
+    /// [`ImportError`] naming the source file and key of bad input.
+    pub fn check_import(
+        &self,
+        source: &DatasetSource,
+        cell: &DatasetCell,
+    ) -> Result<(), ImportError> {
+        if self.dataset_path(cell)?.is_file() {
+            return Ok(());
+        }
+        let (shape, _) = import_shape(source, cell)?;
+        source.read_episodes(shape, &mut |_, _| Ok(()))
+    }
+}
+
+/// The shape `source` is read in on `cell.env`, and its physics layout.
+fn import_shape(
+    source: &DatasetSource,
+    cell: &DatasetCell,
+) -> Result<(Shape, Option<StateLayout>), ImportError> {
+    let spec = mjenv::make(&cell.env)?.spec().clone();
+    let layout = if source.has_physics() {
+        Some(StateLayout::of(&cell.env)?)
+    } else {
+        None
+    };
+    let shape = Shape {
+        obs: spec.obs_dim,
+        action: spec.act_dim,
+        physics: layout.as_ref().map(|l| (l.nq, l.nv)),
+    };
+    Ok((shape, layout))
 }
 
 /// Reads every episode of `source` into the batch file `path`.
@@ -228,13 +265,8 @@ fn write_dataset(
     cell: &DatasetCell,
     path: &Path,
 ) -> Result<Imported, ImportError> {
-    let env = mjenv::make(&cell.env)?;
-    let spec = env.spec().clone();
-    let layout = if source.has_physics() {
-        Some(StateLayout::of(&cell.env)?)
-    } else {
-        None
-    };
+    let spec = mjenv::make(&cell.env)?.spec().clone();
+    let (shape, layout) = import_shape(source, cell)?;
     let (obs_dim, act_dim) = (spec.obs_dim, spec.act_dim);
     let mut buffer = ReplayBuffer::with_capacity(obs_dim, act_dim, source.total_steps());
     let states_path = path.with_extension("states.tmp");
@@ -247,11 +279,6 @@ fn write_dataset(
     let mut state = vec![0.0; layout.as_ref().map_or(0, |l| l.size)];
     let mut returns = Vec::new();
     let (mut terminals, mut truncations) = (0u64, 0u64);
-    let shape = Shape {
-        obs: obs_dim,
-        action: act_dim,
-        physics: layout.as_ref().map(|l| (l.nq, l.nv)),
-    };
     let result = source.read_episodes(shape, &mut |index, episode| {
         let mut total = 0.0;
         for t in 0..episode.steps() {

@@ -276,7 +276,7 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
     }
     refuse_stale(&cells, &layout, shard)?;
     rerun_lost_logs(&cells, &layout, shard)?;
-    import_datasets(&cells, &layout)?;
+    check_datasets(&cells, &layout)?;
     set_aside_bad_batches(&cells, shard)?;
     write_plan(&spec, &layout, &cells, timeout)?;
     let todo = cells.iter().filter(|c| !cells::is_done(c)).count();
@@ -331,16 +331,18 @@ pub fn run(args: RunArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Imports the spec's datasets before any work: one whose contents are bad
-/// (NaN, a wrong shape deep in a file) is bad input, refused with exit 2
-/// before anything is written, as `batch import` refuses it.
-fn import_datasets(cells: &[Cell], layout: &Layout) -> Result<(), CliError> {
+/// Reads the spec's datasets that are not imported yet before any work,
+/// writing nothing (the import cells, under their locks, write them): one
+/// whose contents are bad (NaN, a wrong shape deep in a file) is bad input,
+/// refused with exit 2 before anything is written, as `batch import`
+/// refuses it.
+fn check_datasets(cells: &[Cell], layout: &Layout) -> Result<(), CliError> {
     for c in cells {
         let Work::Import(d) = &c.work else { continue };
         if cells::is_done(c) {
             continue;
         }
-        layout.cache.import(&d.source, &d.cell).map_err(|e| {
+        layout.cache.check_import(&d.source, &d.cell).map_err(|e| {
             if e.is_bad_input() {
                 CliError::BadInput(e.to_string())
             } else {
