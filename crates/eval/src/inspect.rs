@@ -342,14 +342,10 @@ pub fn summary_markdown(dir: &Path) -> Result<String, SummaryError> {
 /// Markdown.
 pub fn write_summary(dir: &Path) -> Result<String, SummaryError> {
     let md = summary_markdown(dir)?;
-    let path = dir.join("summary.md");
-    // Under a temporary name, renamed into place: never half a summary.
-    let tmp = dir.join(format!(".summary.md.{}.tmp", std::process::id()));
-    let written = std::fs::write(&tmp, &md).and_then(|()| std::fs::rename(&tmp, &path));
-    if written.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written.map_err(|source| SummaryError::Io { path, source })?;
+    // Replaced atomically: never half a summary.
+    let mut out = batch_gen::Output::create(&dir.join("summary.md"))?;
+    std::io::Write::write_all(&mut out, md.as_bytes()).map_err(|e| out.write_error(e))?;
+    out.commit()?;
     Ok(md)
 }
 

@@ -53,6 +53,15 @@ impl PairSource {
     fn is_batch(&self) -> bool {
         *self == PairSource::Batch
     }
+
+    /// How many of a batch's first transitions the pairs come from, when
+    /// the agent has trained on the first `seen` of its `len`.
+    pub fn pool(self, seen: usize, len: usize) -> usize {
+        match self {
+            PairSource::Batch => len,
+            PairSource::Seen => seen,
+        }
+    }
 }
 
 impl Default for EvalConfig {

@@ -15,7 +15,7 @@ use crate::mcap_log::{
     BatchInfo, BehavioralReturn, EvalReturn, LogError, RunLog, RunMeta, TrainLoss, TrueValue,
     ValueEstimate,
 };
-use crate::protocol::{EvalConfig, Evaluator, PairSource, ProtocolError};
+use crate::protocol::{EvalConfig, Evaluator, ProtocolError};
 
 /// Everything that determines one run.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -301,7 +301,7 @@ pub fn execute(
                     })?;
                 }
             }
-            let pairs = pair_source_len(cfg.pairs, &schedule, &batch, 0);
+            let pairs = cfg.pairs.pool(schedule.prefix(0), batch.buffer().len());
             let r = evaluate_returns(
                 &mut evaluator,
                 agent.as_mut(),
@@ -352,7 +352,7 @@ pub fn execute(
             loss_sums.clear();
         }
         let eval_started = std::time::Instant::now();
-        let pairs = pair_source_len(cfg.pairs, &schedule, &batch, i);
+        let pairs = cfg.pairs.pool(n, b.len());
         if i % cfg.value_every == 0 {
             let q = value_estimate(&mut evaluator, agent.as_mut(), (&batch, pairs), i);
             log.log(&q)?;
@@ -394,15 +394,6 @@ pub fn execute(
 /// no physics state (no `/value/true` messages are logged then).
 pub const NO_TRUE_VALUE: &str = "skipped: the batch has no physics state (a dataset without \
      infos/qpos and infos/qvel), so no Monte Carlo true value can be rolled out";
-
-/// How many of the batch's first transitions iteration `i`'s value
-/// estimate and true value draw their pairs from.
-fn pair_source_len(source: PairSource, schedule: &Schedule, batch: &BatchFile, i: u64) -> usize {
-    match source {
-        PairSource::Batch => batch.buffer().len(),
-        PairSource::Seen => schedule.prefix(i),
-    }
-}
 
 /// Logs the return and, when `true_values`, the Monte Carlo true value on
 /// pairs from the batch's first `len` transitions at iteration `i`;

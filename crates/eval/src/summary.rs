@@ -26,7 +26,7 @@ pub enum SummaryError {
         /// The directory given.
         dir: PathBuf,
     },
-    /// A directory could not be listed or a file written.
+    /// A directory could not be listed or a file read.
     #[error("{path}: {source}")]
     Io {
         /// The path.
@@ -34,6 +34,9 @@ pub enum SummaryError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// `summary.md` could not be written.
+    #[error(transparent)]
+    Write(#[from] batch_gen::OutputError),
 }
 
 /// One run log found in a results dir.

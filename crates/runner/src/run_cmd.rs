@@ -494,8 +494,10 @@ fn slurm_script(
     let out = absolute(&layout.out);
     // `#SBATCH --output` is read by Slurm, not a shell: no quoting there,
     // and `%` starts a filename pattern.
-    let plain = |c: char| c.is_ascii_alphanumeric() || "/._-+=,:@".contains(c);
-    if !out.to_str().is_some_and(|o| o.chars().all(plain)) {
+    if !out
+        .to_str()
+        .is_some_and(|o| o.chars().all(|c| plain(c) && c != '%'))
+    {
         return Err(CliError::BadInput(format!(
             "--out {}: the Slurm script's #SBATCH --output needs a results dir whose path \
              holds only letters, digits and / . _ - + = , : @ (no spaces, quotes or %)",
@@ -540,6 +542,11 @@ fn slurm_script(
     ))
 }
 
+/// A character no shell reads specially.
+fn plain(c: char) -> bool {
+    c.is_ascii_alphanumeric() || "/._-+=,:@%".contains(c)
+}
+
 /// `path` as one bash word: as it is if it holds only characters no shell
 /// reads specially, else in single quotes (`'` as `'\''`).
 fn shell_quoted(path: &Path, what: &str) -> Result<String, CliError> {
@@ -549,7 +556,6 @@ fn shell_quoted(path: &Path, what: &str) -> Result<String, CliError> {
             path.display()
         ))
     })?;
-    let plain = |c: char| c.is_ascii_alphanumeric() || "/._-+=,:@%".contains(c);
     Ok(if !text.is_empty() && text.chars().all(plain) {
         text.to_string()
     } else {
@@ -627,10 +633,9 @@ pub fn inspect(path: &Path, csv: Option<&Path>) -> Result<(), CliError> {
         // archive, a read-only share): then summary.md is left as it is.
         match eval::write_summary(path) {
             Ok(_) => {}
-            Err(eval::SummaryError::Io { path, source }) => eprintln!(
-                "batchrl: warning: {}: {source}; not updated",
-                path.display()
-            ),
+            Err(eval::SummaryError::Write(e)) => {
+                eprintln!("batchrl: warning: {e}; summary.md not updated");
+            }
             Err(e) => return Err(CliError::BadInput(e.to_string())),
         }
     }

@@ -501,6 +501,7 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
     }
 
     let mut agents = Vec::new();
+    let tasks = agent_tasks(&envs, &datasets)?;
     if file.agents.get_ref().is_empty() {
         return Err(ctx.err(file.agents.span(), "agents", "lists no agent"));
     }
@@ -559,9 +560,7 @@ pub fn load(path: &Path, scale: &str) -> Result<Spec, CliError> {
             .map_err(|e| ctx.err(span.clone(), "agents.config", e))?;
         let config = AgentConfig::parse(&algo, json)
             .map_err(|e| ctx.err(span.clone(), &format!("agents.config ({label})"), e))?;
-        let tasks = envs.iter().map(|e| e.get_ref().as_str());
-        let tasks = tasks.chain(datasets.iter().map(|(_, d)| d.cell.env.as_str()));
-        check_agent_memory(&ctx, span, &label, &config, tasks)?;
+        check_agent_memory(&ctx, span, &label, &config, &tasks)?;
         agents.push(AgentSpec { label, config });
     }
     if let Some(subset) = overrides.and_then(|o| o.agents.as_ref()) {
@@ -829,27 +828,51 @@ fn machine_memory() -> Option<u64> {
     Some(kib * 1024)
 }
 
-/// An agent whose networks and sampled products would not fit in this
-/// machine's memory on one of the spec's tasks is refused at plan time,
-/// with the size it would need, rather than aborting its runs.
-fn check_agent_memory<'a>(
-    ctx: &Ctx<'_>,
-    span: Range<usize>,
-    label: &str,
-    config: &AgentConfig,
-    tasks: impl Iterator<Item = &'a str>,
-) -> Result<(), CliError> {
-    let Some(have) = machine_memory() else {
-        return Ok(());
-    };
-    for env in tasks {
+/// The tasks the spec's agents train on (its envs and its datasets'), with
+/// their dimensions, and this machine's memory: what
+/// [`check_agent_memory`] measures each agent against.
+struct AgentTasks {
+    dims: Vec<(String, agents::Dims)>,
+    memory: Option<u64>,
+}
+
+fn agent_tasks(
+    envs: &[Spanned<String>],
+    datasets: &[(Range<usize>, DatasetSpec)],
+) -> Result<AgentTasks, CliError> {
+    let names = envs.iter().map(|e| e.get_ref().as_str());
+    let names = names.chain(datasets.iter().map(|(_, d)| d.cell.env.as_str()));
+    let mut dims = Vec::new();
+    for env in names {
         let spec = mjenv::make(env)?.spec().clone();
-        let dims = agents::Dims {
+        let d = agents::Dims {
             state_dim: spec.obs_dim,
             action_dim: spec.act_dim,
             max_action: spec.max_action(),
         };
-        let need = config.memory_estimate(dims);
+        dims.push((env.to_string(), d));
+    }
+    Ok(AgentTasks {
+        dims,
+        memory: machine_memory(),
+    })
+}
+
+/// An agent whose networks and sampled products would not fit in this
+/// machine's memory on one of the spec's tasks is refused at plan time,
+/// with the size it would need, rather than aborting its runs.
+fn check_agent_memory(
+    ctx: &Ctx<'_>,
+    span: Range<usize>,
+    label: &str,
+    config: &AgentConfig,
+    tasks: &AgentTasks,
+) -> Result<(), CliError> {
+    let Some(have) = tasks.memory else {
+        return Ok(());
+    };
+    for (env, dims) in &tasks.dims {
+        let need = config.memory_estimate(*dims);
         if need > have as f64 {
             return Err(ctx.err(
                 span,
